@@ -1,0 +1,307 @@
+//! The actor-critic network on libtorch, with every parameter inside one flat buffer.
+//!
+//! Why one flat buffer: the weights broadcast is that buffer as it is (one copy to the host),
+//! and the optimizer, gradient clipping and checkpointing each become a handful of libtorch
+//! calls on one tensor instead of one call per parameter tensor. Each parameter is a leaf
+//! tensor that shares storage with the flat buffer, so an in-place update of the flat buffer
+//! is an update of the network.
+
+use crate::arch::{Activation, InitScheme, ParamInfo, PolicyArch};
+use tch::{Device, Kind, Tensor};
+
+/// What can go wrong building, loading or running a policy.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("invalid policy architecture: {0}")]
+    BadArch(String),
+    #[error("weights have {got} parameters but this architecture has {expected}; the learner and actor disagree on the network")]
+    WrongParamCount { expected: usize, got: usize },
+    #[error("weights contain a non-finite value at index {index}")]
+    NonFinite { index: usize },
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+}
+
+/// The network: separate actor and critic (the tutorial's), or a shared backbone with a
+/// policy head and a value head. Each trunk is three linear layers with the activation and
+/// dropout after the first two.
+pub struct Policy {
+    arch: PolicyArch,
+    layout: Vec<ParamInfo>,
+    device: Device,
+    /// `[num_params]` f32, not tracked by autograd: the parameters, in [`PolicyArch::layout`] order.
+    flat: Tensor,
+    /// Leaves requiring grad, each sharing storage with `flat`, in layout order.
+    params: Vec<Tensor>,
+}
+
+impl Policy {
+    /// Builds a freshly initialised network. Initialisation draws from libtorch's global
+    /// generator, so `tch::manual_seed` before this call makes it repeatable.
+    pub fn new(arch: &PolicyArch, device: Device) -> Result<Self, PolicyError> {
+        arch.validate().map_err(PolicyError::BadArch)?;
+        let layout = arch.layout();
+        let num_params: usize = layout.iter().map(|p| p.len).sum();
+        let flat = Tensor::f_zeros([num_params as i64], (Kind::Float, device))?;
+        let mut params = Vec::with_capacity(layout.len());
+        tch::no_grad(|| -> Result<(), PolicyError> {
+            for (index, info) in layout.iter().enumerate() {
+                let shape: Vec<i64> = info.shape.iter().map(|&d| d as i64).collect();
+                let mut view = flat
+                    .f_narrow(0, info.offset as i64, info.len as i64)?
+                    .f_view(shape.as_slice())?;
+                init_param(arch, &layout, index, &mut view)?;
+                params.push(view.f_detach()?.f_set_requires_grad(true)?);
+            }
+            Ok(())
+        })?;
+        Ok(Self { arch: arch.clone(), layout, device, flat, params })
+    }
+
+    pub fn arch(&self) -> &PolicyArch {
+        &self.arch
+    }
+
+    /// The parameters in their fixed order (see [`PolicyArch::layout`]).
+    pub fn layout(&self) -> &[ParamInfo] {
+        &self.layout
+    }
+
+    pub fn num_params(&self) -> usize {
+        self.flat.numel()
+    }
+
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// `[num_params]`: the flat parameter buffer (not tracked by autograd). In-place changes
+    /// to it change the network.
+    pub fn flat(&self) -> &Tensor {
+        &self.flat
+    }
+
+    /// The autograd leaves, in layout order; gradients of a loss are taken with respect to these.
+    pub fn parameters(&self) -> &[Tensor] {
+        &self.params
+    }
+
+    /// Forward pass. `obs`: `[N, obs_dim]` f32 on the policy's device. Returns the action
+    /// logits `[N, num_actions]` and the state values `[N]`. `train` turns dropout on.
+    pub fn forward(&self, obs: &Tensor, train: bool) -> (Tensor, Tensor) {
+        let p = &self.params;
+        let act = self.arch.activation;
+        let drop = self.arch.dropout;
+        let hidden = |x: &Tensor, w: &Tensor, b: &Tensor| -> Tensor {
+            let y = x.linear(w, Some(b));
+            let y = match act {
+                Activation::Relu => y.relu(),
+                Activation::Tanh => y.tanh(),
+            };
+            if drop > 0.0 && train {
+                y.dropout(drop, true)
+            } else {
+                y
+            }
+        };
+        if self.arch.shared_backbone {
+            let h = hidden(&hidden(obs, &p[0], &p[1]), &p[2], &p[3]);
+            let logits = h.linear(&p[4], Some(&p[5]));
+            let values = h.linear(&p[6], Some(&p[7])).squeeze_dim(-1);
+            (logits, values)
+        } else {
+            let ha = hidden(&hidden(obs, &p[0], &p[1]), &p[2], &p[3]);
+            let logits = ha.linear(&p[4], Some(&p[5]));
+            let hc = hidden(&hidden(obs, &p[6], &p[7]), &p[8], &p[9]);
+            let values = hc.linear(&p[10], Some(&p[11])).squeeze_dim(-1);
+            (logits, values)
+        }
+    }
+
+    /// Inference for acting, on host data: `obs` is `[n * obs_dim]` row-major; writes
+    /// `logits_out` `[n * num_actions]` and `values_out` `[n]`. No autograd graph is built.
+    pub fn infer_host(
+        &self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
+        debug_assert_eq!(obs.len(), n * d);
+        let _guard = tch::no_grad_guard();
+        let x = Tensor::f_from_slice(&obs[..n * d])?
+            .f_view([n as i64, d as i64])?
+            .f_to_device(self.device)?;
+        let (logits, values) = self.forward(&x, train);
+        logits.f_to_device(Device::Cpu)?.f_copy_data(&mut logits_out[..n * a], n * a)?;
+        values.f_to_device(Device::Cpu)?.f_copy_data(&mut values_out[..n], n)?;
+        Ok(())
+    }
+
+    /// Copies the parameters, in layout order, into `dst` (`[num_params]`).
+    pub fn pack_into(&self, dst: &mut [f32]) -> Result<(), PolicyError> {
+        let n = self.num_params();
+        if dst.len() != n {
+            return Err(PolicyError::WrongParamCount { expected: n, got: dst.len() });
+        }
+        self.flat.f_to_device(Device::Cpu)?.f_copy_data(dst, n)?;
+        Ok(())
+    }
+
+    /// The parameters as a new host vector, in layout order.
+    pub fn to_flat_vec(&self) -> Result<Vec<f32>, PolicyError> {
+        let mut v = vec![0.0; self.num_params()];
+        self.pack_into(&mut v)?;
+        Ok(v)
+    }
+
+    /// Replaces every parameter from `src` (`[num_params]`, layout order). Rejects a wrong
+    /// length or a non-finite value, leaving the network unchanged.
+    pub fn load_flat(&mut self, src: &[f32]) -> Result<(), PolicyError> {
+        let n = self.num_params();
+        if src.len() != n {
+            return Err(PolicyError::WrongParamCount { expected: n, got: src.len() });
+        }
+        if let Some(index) = src.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::NonFinite { index });
+        }
+        let t = Tensor::f_from_slice(src)?.f_to_device(self.device)?;
+        tch::no_grad(|| self.flat.f_copy_(&t))?;
+        Ok(())
+    }
+}
+
+/// Initialises parameter `index` of `layout` in place (called under `no_grad`).
+fn init_param(
+    arch: &PolicyArch,
+    layout: &[ParamInfo],
+    index: usize,
+    view: &mut Tensor,
+) -> Result<(), PolicyError> {
+    let info = &layout[index];
+    let is_weight = info.name.ends_with(".weight");
+    match arch.init {
+        InitScheme::TorchDefault => {
+            // nn.Linear.reset_parameters: kaiming_uniform(a = sqrt(5)) on the weight gives
+            // bound 1/sqrt(fan_in); the bias uses the same bound.
+            let fan_in = if is_weight { info.shape[1] } else { layout[index - 1].shape[1] };
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            let _ = view.f_uniform_(-bound, bound)?;
+        }
+        InitScheme::Orthogonal => {
+            if is_weight {
+                let gain = if info.name.starts_with("actor.layer3") || info.name.starts_with("actor_head") {
+                    0.01
+                } else if info.name.starts_with("critic.layer3") || info.name.starts_with("critic_head") {
+                    1.0
+                } else {
+                    std::f64::consts::SQRT_2
+                };
+                let shape: Vec<i64> = info.shape.iter().map(|&d| d as i64).collect();
+                let q = tch::nn::f_init(tch::nn::Init::Orthogonal { gain }, &shape, Device::Cpu, Kind::Float)?
+                    .f_to_device(view.device())?;
+                view.f_copy_(&q)?;
+            } else {
+                let _ = view.f_zero_()?;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn arch(shared: bool, init: InitScheme) -> PolicyArch {
+        PolicyArch {
+            obs_dim: 4,
+            num_actions: 2,
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: shared,
+            init,
+        }
+    }
+
+    #[test]
+    fn pack_unpack_round_trip_is_exact() {
+        tch::manual_seed(1);
+        let a = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
+        let v = a.to_flat_vec().unwrap();
+        assert_eq!(v.len(), a.arch().num_params());
+        let mut b = Policy::new(&arch(false, InitScheme::Orthogonal), Device::Cpu).unwrap();
+        assert_ne!(b.to_flat_vec().unwrap(), v);
+        b.load_flat(&v).unwrap();
+        assert_eq!(b.to_flat_vec().unwrap(), v);
+        // The same weights give the same outputs.
+        let obs = Tensor::from_slice(&[0.1f32, -0.2, 0.03, 0.4, 1.0, 2.0, -1.0, 0.5]).view([2, 4]);
+        let (la, va) = a.forward(&obs, false);
+        let (lb, vb) = b.forward(&obs, false);
+        assert!(la.equal(&lb) && va.equal(&vb));
+    }
+
+    #[test]
+    fn flat_buffer_is_in_documented_order() {
+        tch::manual_seed(2);
+        let p = Policy::new(&arch(true, InitScheme::TorchDefault), Device::Cpu).unwrap();
+        let flat = p.to_flat_vec().unwrap();
+        for (info, param) in p.layout().iter().zip(p.parameters()) {
+            let mut v = vec![0f32; info.len];
+            param.detach().contiguous().view([-1]).copy_data(&mut v, info.len);
+            assert_eq!(&flat[info.offset..info.offset + info.len], v.as_slice(), "{}", info.name);
+        }
+    }
+
+    #[test]
+    fn load_rejects_wrong_length_and_nan() {
+        let mut p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
+        let n = p.num_params();
+        assert!(matches!(p.load_flat(&vec![0.0; n - 1]), Err(PolicyError::WrongParamCount { .. })));
+        let mut bad = vec![0.0; n];
+        bad[7] = f32::NAN;
+        assert!(matches!(p.load_flat(&bad), Err(PolicyError::NonFinite { index: 7 })));
+    }
+
+    #[test]
+    fn torch_default_init_is_within_bounds() {
+        tch::manual_seed(3);
+        let p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
+        let flat = p.to_flat_vec().unwrap();
+        for info in p.layout() {
+            let fan_in = if info.shape.len() == 2 { info.shape[1] } else { 0 };
+            if fan_in > 0 {
+                let bound = 1.0 / (fan_in as f32).sqrt();
+                assert!(flat[info.offset..info.offset + info.len].iter().all(|v| v.abs() <= bound));
+            }
+        }
+    }
+
+    #[test]
+    fn orthogonal_init_rows_are_orthonormal_times_gain() {
+        tch::manual_seed(4);
+        let p = Policy::new(&arch(false, InitScheme::Orthogonal), Device::Cpu).unwrap();
+        // actor.layer2.weight is 8x8 with gain sqrt(2): W W^T = 2 I.
+        let w = &p.parameters()[2];
+        let wwt = w.matmul(&w.tr()).detach();
+        let expected = Tensor::eye(8, (Kind::Float, Device::Cpu)) * 2.0;
+        assert!(wwt.allclose(&expected, 1e-5, 1e-5, false));
+        // Biases are zero.
+        assert_eq!(p.parameters()[3].abs().sum(Kind::Float).double_value(&[]), 0.0);
+    }
+
+    #[test]
+    fn in_place_update_of_flat_changes_the_network() {
+        let p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
+        let obs = Tensor::zeros([1, 4], (Kind::Float, Device::Cpu));
+        tch::no_grad(|| {
+            let _ = p.flat().shallow_clone().fill_(0.0);
+        });
+        let (logits, values) = p.forward(&obs, false);
+        assert_eq!(logits.abs().sum(Kind::Float).double_value(&[]), 0.0);
+        assert_eq!(values.abs().sum(Kind::Float).double_value(&[]), 0.0);
+    }
+}
