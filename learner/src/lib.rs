@@ -1,1 +1,25 @@
-//! placeholder
+//! The learner: PPO on libtorch, as a library that the `learner` binary drives over
+//! iceoryx2 and that tests drive in-process.
+//!
+//! # Layout
+//! - [`config`]: [`PpoConfig`], every hyperparameter with its `--help` line; the `seed`
+//!   (tutorial) and `fast` presets; TOML and flag overrides; validation.
+//! - [`advantage`]: returns and advantages as pure functions (the tutorial's, and GAE with
+//!   bootstrapping at truncation).
+//! - [`loss`]: the loss terms (clipped surrogate, entropy, value loss, reductions) and the
+//!   update's diagnostics (approximate KL, clip fraction, explained variance).
+//! - [`optim`]: Adam on the flat parameter buffer, global gradient-norm clipping, the
+//!   learning-rate schedule.
+//! - [`batch`]: rollouts ([`batch::Segment`]) to the tensors of one update.
+//! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update.
+//! - [`evaluate`]: greedy evaluation over fresh episodes; the solved criteria.
+
+pub mod advantage;
+pub mod batch;
+pub mod config;
+pub mod evaluate;
+pub mod loss;
+pub mod optim;
+pub mod update;
+
+pub use config::{PpoConfig, PpoOverrides, Preset};

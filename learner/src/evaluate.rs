@@ -1,0 +1,118 @@
+//! Evaluation: the greedy policy (dropout off) over N fresh episodes, stepped together.
+
+use proxima_envs::VecEnv;
+use proxima_policy::{sampling, Policy};
+use serde::{Deserialize, Serialize};
+
+/// Returns of one evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    /// Return of each episode that finished (all of them unless the evaluation gave up).
+    pub returns: Vec<f64>,
+    pub mean: f64,
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+    /// False when the evaluation stopped early because the threshold could no longer be
+    /// reached; `mean` is then an upper bound of the true mean, not the mean.
+    pub complete: bool,
+}
+
+impl EvalResult {
+    fn from_returns(returns: Vec<f64>, complete: bool) -> Self {
+        let n = returns.len().max(1) as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let min = returns.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = returns.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Self { returns, mean, std, min, max, complete }
+    }
+
+    /// The project's definition of solved: a complete evaluation averaging at least `threshold`.
+    pub fn solved(&self, threshold: f64) -> bool {
+        self.complete && self.mean >= threshold
+    }
+}
+
+/// Plays `episodes` fresh greedy episodes of `env_id` at once (episode i seeded with
+/// `seed + i`) and returns their returns.
+///
+/// With `give_up_below = Some(threshold)`, stops as soon as the mean can no longer reach
+/// the threshold even if every unfinished episode ran to the time limit with reward 1 per
+/// step (CartPole's maximum), and reports `complete = false`. That keeps evaluations of
+/// early, weak policies short without changing any "solved" decision.
+pub fn evaluate_greedy(
+    policy: &Policy,
+    env_id: &str,
+    episodes: usize,
+    seed: u64,
+    give_up_below: Option<f64>,
+) -> Result<EvalResult, String> {
+    let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
+    let a = policy.arch().num_actions;
+    let max_return = envs.spec().max_episode_steps as f64;
+    envs.reset(Some(seed));
+    let mut done = vec![false; episodes];
+    let mut returns = vec![0f64; episodes];
+    let mut remaining = episodes;
+    let mut finished_sum = 0.0;
+    let mut logits = vec![0f32; episodes * a];
+    let mut values = vec![0f32; episodes];
+    let mut actions = vec![0i64; episodes];
+    while remaining > 0 {
+        policy
+            .infer_host(envs.observations(), episodes, false, &mut logits, &mut values)
+            .map_err(|e| e.to_string())?;
+        for (i, act) in actions.iter_mut().enumerate() {
+            *act = sampling::greedy(&logits[i * a..(i + 1) * a]) as i64;
+        }
+        envs.step_discrete(&actions).map_err(|e| e.to_string())?;
+        for ep in envs.finished_episodes() {
+            if !done[ep.env_index] {
+                done[ep.env_index] = true;
+                returns[ep.env_index] = ep.episode_return;
+                finished_sum += ep.episode_return;
+                remaining -= 1;
+            }
+        }
+        if let Some(threshold) = give_up_below {
+            let best_possible = (finished_sum + remaining as f64 * max_return) / episodes as f64;
+            if remaining > 0 && best_possible < threshold {
+                let got: Vec<f64> = returns.iter().zip(&done).filter(|(_, &d)| d).map(|(r, _)| *r).collect();
+                let mut r = EvalResult::from_returns(got, false);
+                r.mean = best_possible;
+                return Ok(r);
+            }
+        }
+    }
+    Ok(EvalResult::from_returns(returns, true))
+}
+
+/// The tutorial's criterion: the mean of the last `n_trials` test returns.
+pub fn rolling_mean(xs: &[f64], n_trials: usize) -> f64 {
+    let tail = &xs[xs.len().saturating_sub(n_trials)..];
+    if tail.is_empty() {
+        return f64::NAN;
+    }
+    tail.iter().sum::<f64>() / tail.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rolling_mean_by_hand() {
+        assert_eq!(rolling_mean(&[1.0, 2.0, 3.0, 4.0], 2), 3.5);
+        assert_eq!(rolling_mean(&[1.0, 2.0], 100), 1.5);
+        assert!(rolling_mean(&[], 3).is_nan());
+    }
+
+    #[test]
+    fn stats_by_hand() {
+        let r = EvalResult::from_returns(vec![2.0, 4.0], true);
+        assert_eq!((r.mean, r.std, r.min, r.max), (3.0, 1.0, 2.0, 4.0));
+        assert!(r.solved(3.0) && !r.solved(3.5));
+        assert!(!EvalResult::from_returns(vec![500.0], false).solved(475.0));
+    }
+}

@@ -1,0 +1,148 @@
+//! One PPO update: `ppo_steps` epochs over minibatches of the batch, read top to bottom.
+
+use crate::batch::Batch;
+use crate::config::{AdvantageNorm, PpoConfig};
+use crate::loss;
+use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
+use proxima_policy::Policy;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
+
+/// What one update measured, averaged over its gradient steps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateMetrics {
+    /// Minibatch policy loss (surrogate and entropy bonus, negated), as reduced.
+    pub policy_loss: f64,
+    /// Minibatch value loss, as reduced (before value_coefficient).
+    pub value_loss: f64,
+    /// Mean entropy of the policy on the minibatches, nats.
+    pub entropy: f64,
+    /// Mean approximate KL(old || new).
+    pub approx_kl: f64,
+    /// Mean fraction of ratios outside the clip range.
+    pub clip_fraction: f64,
+    /// Explained variance of the pre-update values on the returns.
+    pub explained_variance: f64,
+    /// Global gradient norm before clipping, mean over steps.
+    pub grad_norm: f64,
+    pub learning_rate: f64,
+    /// Epochs run (fewer than ppo_steps after an early stop at target_kl).
+    pub epochs: u32,
+    pub gradient_steps: u32,
+}
+
+/// The policy, its optimizer and the generator of minibatch order: everything an update changes.
+pub struct PpoUpdater {
+    pub policy: Policy,
+    pub adam: FlatAdam,
+    rng: rand::rngs::StdRng,
+}
+
+impl PpoUpdater {
+    pub fn new(policy: Policy, cfg: &PpoConfig) -> Self {
+        let adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
+        let rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_0f_u64.rotate_left(17));
+        Self { policy, adam, rng }
+    }
+
+    /// Runs the epochs of one update on `batch` at learning rate `lr`.
+    pub fn update(&mut self, batch: &Batch, cfg: &PpoConfig, lr: f64) -> UpdateMetrics {
+        let n = batch.len;
+        let mb = (cfg.batch_size as usize).min(n).max(1);
+        let mut advantages = batch.advantages.shallow_clone();
+        if cfg.normalize_advantages == AdvantageNorm::Batch && n > 1 {
+            advantages = normalized(&advantages);
+        }
+        let clip_value = cfg.clip_value_loss.then_some(cfg.epsilon);
+        let mut order: Vec<i64> = (0..n as i64).collect();
+        // Sums over gradient steps of [policy loss, value loss, entropy, approx KL, clip fraction].
+        let mut sums = Tensor::zeros([5], (Kind::Float, self.policy.device()));
+        let mut grad_norm_sum = 0.0;
+        let mut steps = 0u32;
+        let mut epochs = 0u32;
+        for _epoch in 0..cfg.ppo_steps {
+            if cfg.shuffle {
+                order.shuffle(&mut self.rng);
+            }
+            let order_t = cfg.shuffle.then(|| Tensor::from_slice(&order).to_device(self.policy.device()));
+            let mut epoch_kl = Tensor::zeros([], (Kind::Float, self.policy.device()));
+            let mut epoch_steps = 0;
+            for start in (0..n).step_by(mb) {
+                let len = mb.min(n - start);
+                let pick = |t: &Tensor| match &order_t {
+                    Some(o) => t.index_select(0, &o.narrow(0, start as i64, len as i64)),
+                    None => t.narrow(0, start as i64, len as i64),
+                };
+                let (mb_obs, mb_actions, mb_old_logp) = (pick(&batch.obs), pick(&batch.actions), pick(&batch.behavior_log_probs));
+                let (mb_returns, mb_old_values) = (pick(&batch.returns), pick(&batch.values));
+                let mut mb_adv = pick(&advantages);
+                if cfg.normalize_advantages == AdvantageNorm::Minibatch && len > 1 {
+                    mb_adv = normalized(&mb_adv);
+                }
+
+                let (logits, values) = self.policy.forward(&mb_obs, true);
+                let (new_logp, entropy) = loss::log_prob_and_entropy(&logits, &mb_actions);
+                let log_ratio = &new_logp - &mb_old_logp;
+                let ratio = log_ratio.exp();
+                let surrogate = loss::clipped_surrogate(&ratio, &mb_adv, cfg.epsilon);
+                let policy_loss = -(loss::reduce(&surrogate, cfg.policy_loss_reduction)
+                    + loss::reduce(&entropy, cfg.policy_loss_reduction) * cfg.entropy_coefficient);
+                let value_loss = loss::reduce(
+                    &loss::value_loss(&values, &mb_returns, &mb_old_values, cfg.value_loss, clip_value),
+                    cfg.value_loss_reduction,
+                );
+                let total = &policy_loss + &value_loss * cfg.value_coefficient;
+
+                let grads = Tensor::run_backward(&[&total], self.policy.parameters(), false, false);
+                let grad = flat_grad(&grads);
+                if cfg.max_grad_norm > 0.0 {
+                    grad_norm_sum += clip_grad_norm(&grad, cfg.max_grad_norm);
+                }
+                self.adam.step(self.policy.flat(), &grad, lr);
+
+                tch::no_grad(|| {
+                    let kl = loss::approx_kl(&log_ratio);
+                    epoch_kl += &kl;
+                    sums += Tensor::stack(
+                        &[
+                            policy_loss.detach(),
+                            value_loss.detach(),
+                            entropy.mean(Kind::Float),
+                            kl,
+                            loss::clip_fraction(&ratio, cfg.epsilon),
+                        ],
+                        0,
+                    );
+                });
+                steps += 1;
+                epoch_steps += 1;
+            }
+            epochs += 1;
+            if cfg.target_kl > 0.0 && epoch_kl.double_value(&[]) / epoch_steps as f64 > cfg.target_kl {
+                break;
+            }
+        }
+        let mut s = [0f32; 5];
+        sums.copy_data(&mut s, 5);
+        let k = steps.max(1) as f64;
+        UpdateMetrics {
+            policy_loss: s[0] as f64 / k,
+            value_loss: s[1] as f64 / k,
+            entropy: s[2] as f64 / k,
+            approx_kl: s[3] as f64 / k,
+            clip_fraction: s[4] as f64 / k,
+            explained_variance: batch.explained_variance,
+            grad_norm: if cfg.max_grad_norm > 0.0 { grad_norm_sum / k } else { f64::NAN },
+            learning_rate: lr,
+            epochs,
+            gradient_steps: steps,
+        }
+    }
+}
+
+/// `(x - mean) / (std + 1e-8)` with the unbiased std, as PPO implementations normalise advantages.
+fn normalized(x: &Tensor) -> Tensor {
+    (x - x.mean(Kind::Float)) / (x.std(true) + 1e-8)
+}
