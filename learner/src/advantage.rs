@@ -34,7 +34,11 @@ pub fn normalize(xs: &mut [f32]) {
     let std = var.sqrt();
     for x in xs.iter_mut() {
         let centred = *x as f64 - mean;
-        *x = if std > 0.0 { (centred / std) as f32 } else { centred as f32 };
+        *x = if std > 0.0 {
+            (centred / std) as f32
+        } else {
+            centred as f32
+        };
     }
 }
 
@@ -75,7 +79,13 @@ pub struct GaeInput<'a> {
 /// - otherwise `V_next_t = V(s_{t+1})`, and `V(s_T)` = `bootstrap_values` for the last step.
 ///
 /// Writes `advantages` and `returns`, both `[T * E]`.
-pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64, advantages: &mut [f32], returns: &mut [f32]) {
+pub fn gae(
+    input: &GaeInput<'_>,
+    gamma: f64,
+    lambda: f64,
+    advantages: &mut [f32],
+    returns: &mut [f32],
+) {
     let e = input.num_envs;
     let n = input.rewards.len();
     debug_assert_eq!(n % e, 0);
@@ -90,9 +100,15 @@ pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64, advantages: &mut [f32]
             let (delta, carry) = if input.terminated[i] > 0.5 {
                 (input.rewards[i] - value, 0.0)
             } else if input.truncated[i] > 0.5 {
-                (input.rewards[i] + gamma * input.truncation_values[i] - value, 0.0)
+                (
+                    input.rewards[i] + gamma * input.truncation_values[i] - value,
+                    0.0,
+                )
             } else {
-                (input.rewards[i] + gamma * next_value - value, gamma * lambda * next_adv)
+                (
+                    input.rewards[i] + gamma * next_value - value,
+                    gamma * lambda * next_adv,
+                )
             };
             let adv = delta + carry;
             advantages[i] = adv;
@@ -114,7 +130,10 @@ mod tests {
     #[test]
     fn discounted_returns_by_hand() {
         // gamma 0.5: G2 = 1, G1 = 1 + 0.5 = 1.5, G0 = 1 + 0.75 = 1.75
-        assert_eq!(discounted_returns(&[1.0, 1.0, 1.0], 0.5), vec![1.75, 1.5, 1.0]);
+        assert_eq!(
+            discounted_returns(&[1.0, 1.0, 1.0], 0.5),
+            vec![1.75, 1.5, 1.0]
+        );
     }
 
     #[test]
@@ -143,7 +162,10 @@ mod tests {
     #[test]
     fn gae_without_episode_end_by_hand() {
         let (adv, ret) = run(&[0.0, 0.0, 0.0], &[0.0, 0.0, 0.0], &[0.0; 3]);
-        assert!(close(adv[2], 1.6) && close(adv[1], 2.42) && close(adv[0], 2.889), "{adv:?}");
+        assert!(
+            close(adv[2], 1.6) && close(adv[1], 2.42) && close(adv[0], 2.889),
+            "{adv:?}"
+        );
         assert!(close(ret[0], 3.889) && close(ret[2], 4.6));
     }
 
@@ -152,7 +174,10 @@ mod tests {
     #[test]
     fn gae_terminated_is_not_bootstrapped() {
         let (adv, _) = run(&[0.0, 1.0, 0.0], &[0.0, 0.0, 0.0], &[0.0; 3]);
-        assert!(close(adv[1], -1.0) && close(adv[0], 1.35) && close(adv[2], 1.6), "{adv:?}");
+        assert!(
+            close(adv[1], -1.0) && close(adv[0], 1.35) && close(adv[2], 1.6),
+            "{adv:?}"
+        );
     }
 
     /// Truncated at t = 1 with V(final obs) = 10: delta1 = 1 + 0.9*10 - 2 = 8, A1 = 8
@@ -161,7 +186,10 @@ mod tests {
     #[test]
     fn gae_truncated_is_bootstrapped_from_the_final_observation() {
         let (adv, _) = run(&[0.0, 0.0, 0.0], &[0.0, 1.0, 0.0], &[0.0, 10.0, 0.0]);
-        assert!(close(adv[1], 8.0) && close(adv[0], 5.4) && close(adv[2], 1.6), "{adv:?}");
+        assert!(
+            close(adv[1], 8.0) && close(adv[0], 5.4) && close(adv[2], 1.6),
+            "{adv:?}"
+        );
     }
 
     /// Terminated and truncated at once (the time limit hit on a failing step): terminated wins.
@@ -197,8 +225,12 @@ mod tests {
         let r: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
         let v: Vec<f32> = (0..n).map(|_| rng.random_range(-5.0..5.0)).collect();
         let boot: Vec<f32> = (0..e).map(|_| rng.random_range(-5.0..5.0)).collect();
-        let term: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() < 0.1) as u8 as f32).collect();
-        let trunc: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() < 0.1) as u8 as f32).collect();
+        let term: Vec<f32> = (0..n)
+            .map(|_| (rng.random::<f32>() < 0.1) as u8 as f32)
+            .collect();
+        let trunc: Vec<f32> = (0..n)
+            .map(|_| (rng.random::<f32>() < 0.1) as u8 as f32)
+            .collect();
         let tv: Vec<f32> = (0..n).map(|_| rng.random_range(-5.0..5.0)).collect();
         let input = GaeInput {
             num_envs: e,
@@ -240,7 +272,11 @@ mod tests {
                     }
                     w *= gamma * lambda;
                 }
-                assert!((adv[idx(t)] as f64 - a).abs() < 1e-3, "env {env} t {t}: {} vs {a}", adv[idx(t)]);
+                assert!(
+                    (adv[idx(t)] as f64 - a).abs() < 1e-3,
+                    "env {env} t {t}: {} vs {a}",
+                    adv[idx(t)]
+                );
                 assert!((ret[idx(t)] - adv[idx(t)] - v[idx(t)]).abs() < 1e-5);
             }
         }

@@ -69,7 +69,11 @@ fn tensor(v: &[f32], device: tch::Device) -> Result<Tensor, PolicyError> {
 /// observations of truncated episodes, in one forward pass: under policy lag the baseline
 /// should be the current critic's, and the bootstrap values need the critic anyway (the
 /// same choice as IMPALA-style learners). `behavior_*` stay as the actors sent them.
-pub fn build_gae_batch(policy: &Policy, segments: &[Segment<'_>], cfg: &PpoConfig) -> Result<Batch, PolicyError> {
+pub fn build_gae_batch(
+    policy: &Policy,
+    segments: &[Segment<'_>],
+    cfg: &PpoConfig,
+) -> Result<Batch, PolicyError> {
     let device = policy.device();
     let d = policy.arch().obs_dim;
     // Gather every row whose value is needed: all (T + 1) * E observation rows of each
@@ -142,8 +146,15 @@ pub fn build_gae_batch(policy: &Policy, segments: &[Segment<'_>], cfg: &PpoConfi
 /// Builds the batch of the tutorial's algorithm from one whole episode (`E = 1`, the
 /// episode's steps only): normalised discounted returns, advantage = return - value
 /// (the values the actor saw while acting, as the tutorial does), normalised.
-pub fn build_episode_batch(policy: &Policy, episode: &Segment<'_>, cfg: &PpoConfig) -> Result<Batch, PolicyError> {
-    assert_eq!(episode.num_envs, 1, "the tutorial's batch is one episode of one environment");
+pub fn build_episode_batch(
+    policy: &Policy,
+    episode: &Segment<'_>,
+    cfg: &PpoConfig,
+) -> Result<Batch, PolicyError> {
+    assert_eq!(
+        episode.num_envs, 1,
+        "the tutorial's batch is one episode of one environment"
+    );
     let d = policy.arch().obs_dim;
     let t_len = episode.num_steps;
     let mut returns = advantage::discounted_returns(episode.rewards, cfg.discount_factor);
@@ -176,7 +187,9 @@ fn finish(
     Ok(Batch {
         explained_variance: explained_variance(&values, &returns),
         obs: tensor(&obs, device)?.f_view([n as i64, d as i64])?,
-        actions: Tensor::f_from_slice(&actions)?.f_to_device(device)?.f_to_kind(Kind::Int64)?,
+        actions: Tensor::f_from_slice(&actions)?
+            .f_to_device(device)?
+            .f_to_kind(Kind::Int64)?,
         behavior_log_probs: tensor(&logp, device)?,
         advantages: tensor(&advantages, device)?,
         returns: tensor(&returns, device)?,

@@ -310,60 +310,135 @@ impl PpoConfig {
                 Err(msg())
             }
         }
-        check(proxima_envs::KNOWN_ENVS.contains(&self.env_id.as_str()), || {
-            format!("env_id '{}' is not known; available: {}", self.env_id, proxima_envs::KNOWN_ENVS.join(", "))
+        check(
+            proxima_envs::KNOWN_ENVS.contains(&self.env_id.as_str()),
+            || {
+                format!(
+                    "env_id '{}' is not known; available: {}",
+                    self.env_id,
+                    proxima_envs::KNOWN_ENVS.join(", ")
+                )
+            },
+        )?;
+        check(parse_device(&self.device).is_ok(), || {
+            format!("device '{}' is not cpu, cuda or cuda:N", self.device)
         })?;
-        check(parse_device(&self.device).is_ok(), || format!("device '{}' is not cpu, cuda or cuda:N", self.device))?;
-        check(self.num_envs >= 1 && self.num_envs <= 4096, || format!("num_envs must be in 1..=4096, got {}", self.num_envs))?;
-        check(self.rollout_steps >= 1 && self.rollout_steps <= 4096, || {
-            format!("rollout_steps must be in 1..=4096, got {}", self.rollout_steps)
+        check(self.num_envs >= 1 && self.num_envs <= 4096, || {
+            format!("num_envs must be in 1..=4096, got {}", self.num_envs)
         })?;
+        check(
+            self.rollout_steps >= 1 && self.rollout_steps <= 4096,
+            || {
+                format!(
+                    "rollout_steps must be in 1..=4096, got {}",
+                    self.rollout_steps
+                )
+            },
+        )?;
         let seg = self.num_envs * self.rollout_steps;
         if self.advantage == AdvantageKind::Gae {
-            check(self.batch_steps >= seg && self.batch_steps % seg == 0, || {
-                format!(
+            check(
+                self.batch_steps >= seg && self.batch_steps % seg == 0,
+                || {
+                    format!(
                     "batch_steps ({}) must be a positive multiple of num_envs * rollout_steps ({} * {} = {seg})",
                     self.batch_steps, self.num_envs, self.rollout_steps
                 )
-            })?;
+                },
+            )?;
             check(self.batch_size as u64 <= self.batch_steps as u64, || {
-                format!("batch_size (minibatch, {}) is larger than the batch (batch_steps = {})", self.batch_size, self.batch_steps)
+                format!(
+                    "batch_size (minibatch, {}) is larger than the batch (batch_steps = {})",
+                    self.batch_size, self.batch_steps
+                )
             })?;
         }
-        check(self.batch_size >= 1, || "batch_size must be at least 1".into())?;
+        check(self.batch_size >= 1, || {
+            "batch_size must be at least 1".into()
+        })?;
         check((0.0..=1.0).contains(&self.discount_factor), || {
-            format!("discount_factor must be in [0, 1], got {}", self.discount_factor)
+            format!(
+                "discount_factor must be in [0, 1], got {}",
+                self.discount_factor
+            )
         })?;
-        check((0.0..=1.0).contains(&self.gae_lambda), || format!("gae_lambda must be in [0, 1], got {}", self.gae_lambda))?;
-        check(self.ppo_steps >= 1, || "ppo_steps must be at least 1".into())?;
-        check(self.epsilon > 0.0 && self.epsilon < 1.0, || format!("epsilon (clip range) must be in (0, 1), got {}", self.epsilon))?;
-        check(self.entropy_coefficient >= 0.0 && self.entropy_coefficient.is_finite(), || {
-            format!("entropy_coefficient must be >= 0, got {}", self.entropy_coefficient)
+        check((0.0..=1.0).contains(&self.gae_lambda), || {
+            format!("gae_lambda must be in [0, 1], got {}", self.gae_lambda)
         })?;
-        check(self.value_coefficient >= 0.0 && self.value_coefficient.is_finite(), || {
-            format!("value_coefficient must be >= 0, got {}", self.value_coefficient)
+        check(self.ppo_steps >= 1, || {
+            "ppo_steps must be at least 1".into()
         })?;
+        check(self.epsilon > 0.0 && self.epsilon < 1.0, || {
+            format!(
+                "epsilon (clip range) must be in (0, 1), got {}",
+                self.epsilon
+            )
+        })?;
+        check(
+            self.entropy_coefficient >= 0.0 && self.entropy_coefficient.is_finite(),
+            || {
+                format!(
+                    "entropy_coefficient must be >= 0, got {}",
+                    self.entropy_coefficient
+                )
+            },
+        )?;
+        check(
+            self.value_coefficient >= 0.0 && self.value_coefficient.is_finite(),
+            || {
+                format!(
+                    "value_coefficient must be >= 0, got {}",
+                    self.value_coefficient
+                )
+            },
+        )?;
         check(self.learning_rate > 0.0 && self.learning_rate < 1.0, || {
-            format!("learning_rate must be in (0, 1), got {}", self.learning_rate)
+            format!(
+                "learning_rate must be in (0, 1), got {}",
+                self.learning_rate
+            )
         })?;
         check(self.adam_epsilon > 0.0 && self.adam_epsilon < 1.0, || {
             format!("adam_epsilon must be in (0, 1), got {}", self.adam_epsilon)
         })?;
-        check(self.max_grad_norm >= 0.0 && self.max_grad_norm.is_finite(), || {
-            format!("max_grad_norm must be >= 0 (0 = off), got {}", self.max_grad_norm)
+        check(
+            self.max_grad_norm >= 0.0 && self.max_grad_norm.is_finite(),
+            || {
+                format!(
+                    "max_grad_norm must be >= 0 (0 = off), got {}",
+                    self.max_grad_norm
+                )
+            },
+        )?;
+        check(self.target_kl >= 0.0 && self.target_kl.is_finite(), || {
+            format!("target_kl must be >= 0 (0 = off), got {}", self.target_kl)
         })?;
-        check(self.target_kl >= 0.0 && self.target_kl.is_finite(), || format!("target_kl must be >= 0 (0 = off), got {}", self.target_kl))?;
         check(!(self.anneal_lr && self.max_env_steps == 0), || {
             "anneal_lr needs max_env_steps > 0 (the horizon of the schedule)".into()
         })?;
-        check(self.reward_threshold.is_finite(), || "reward_threshold must be finite".into())?;
-        check(self.eval_episodes >= 1 && self.eval_episodes <= 10_000, || {
-            format!("eval_episodes must be in 1..=10000, got {}", self.eval_episodes)
+        check(self.reward_threshold.is_finite(), || {
+            "reward_threshold must be finite".into()
         })?;
-        check(self.eval_interval >= 1, || "eval_interval must be at least 1".into())?;
+        check(
+            self.eval_episodes >= 1 && self.eval_episodes <= 10_000,
+            || {
+                format!(
+                    "eval_episodes must be in 1..=10000, got {}",
+                    self.eval_episodes
+                )
+            },
+        )?;
+        check(self.eval_interval >= 1, || {
+            "eval_interval must be at least 1".into()
+        })?;
         check(self.n_trials >= 1, || "n_trials must be at least 1".into())?;
-        check(self.max_seconds >= 0.0 && self.max_seconds.is_finite(), || format!("max_seconds must be >= 0, got {}", self.max_seconds))?;
-        check(self.print_interval >= 1, || "print_interval must be at least 1".into())?;
+        check(
+            self.max_seconds >= 0.0 && self.max_seconds.is_finite(),
+            || format!("max_seconds must be >= 0, got {}", self.max_seconds),
+        )?;
+        check(self.print_interval >= 1, || {
+            "print_interval must be at least 1".into()
+        })?;
         check(!(self.synchronous && self.max_policy_lag > 0), || {
             "synchronous mode uses only the newest policy version: set max_policy_lag = 0 or synchronous = false".into()
         })?;
@@ -397,20 +472,43 @@ mod tests {
     #[test]
     fn seed_preset_has_the_tutorial_hyperparameters() {
         let c = PpoConfig::seed();
-        assert_eq!((c.discount_factor, c.ppo_steps, c.epsilon, c.entropy_coefficient), (0.99, 8, 0.2, 0.01));
-        assert_eq!((c.hidden_dimensions, c.dropout, c.learning_rate, c.batch_size), (64, 0.2, 0.001, 128));
-        assert_eq!((c.n_trials, c.reward_threshold, c.max_updates), (100, 475.0, 500));
+        assert_eq!(
+            (
+                c.discount_factor,
+                c.ppo_steps,
+                c.epsilon,
+                c.entropy_coefficient
+            ),
+            (0.99, 8, 0.2, 0.01)
+        );
+        assert_eq!(
+            (
+                c.hidden_dimensions,
+                c.dropout,
+                c.learning_rate,
+                c.batch_size
+            ),
+            (64, 0.2, 0.001, 128)
+        );
+        assert_eq!(
+            (c.n_trials, c.reward_threshold, c.max_updates),
+            (100, 475.0, 500)
+        );
         assert_eq!(c.advantage, AdvantageKind::EpisodeReturns);
     }
 
     #[test]
     fn toml_then_flags_override_the_preset() {
         let mut c = PpoConfig::fast();
-        let file = PpoConfig::overrides_from_toml("learning_rate = 0.01\nactivation = \"relu\"\n").unwrap();
+        let file = PpoConfig::overrides_from_toml("learning_rate = 0.01\nactivation = \"relu\"\n")
+            .unwrap();
         c.apply(&file);
         assert_eq!(c.learning_rate, 0.01);
         assert_eq!(c.activation, Activation::Relu);
-        c.apply(&PpoOverrides { learning_rate: Some(0.02), ..Default::default() });
+        c.apply(&PpoOverrides {
+            learning_rate: Some(0.02),
+            ..Default::default()
+        });
         assert_eq!(c.learning_rate, 0.02);
         // The effective config round-trips through TOML.
         let back: PpoConfig = toml::from_str(&c.to_toml()).unwrap();

@@ -25,7 +25,14 @@ impl EvalResult {
         let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
         let min = returns.iter().copied().fold(f64::INFINITY, f64::min);
         let max = returns.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Self { returns, mean, std, min, max, complete }
+        Self {
+            returns,
+            mean,
+            std,
+            min,
+            max,
+            complete,
+        }
     }
 
     /// The project's definition of solved: a complete evaluation averaging at least `threshold`.
@@ -61,7 +68,13 @@ pub fn evaluate_greedy(
     let mut actions = vec![0i64; episodes];
     while remaining > 0 {
         policy
-            .infer_host(envs.observations(), episodes, false, &mut logits, &mut values)
+            .infer_host(
+                envs.observations(),
+                episodes,
+                false,
+                &mut logits,
+                &mut values,
+            )
             .map_err(|e| e.to_string())?;
         for (i, act) in actions.iter_mut().enumerate() {
             *act = sampling::greedy(&logits[i * a..(i + 1) * a]) as i64;
@@ -78,7 +91,12 @@ pub fn evaluate_greedy(
         if let Some(threshold) = give_up_below {
             let best_possible = (finished_sum + remaining as f64 * max_return) / episodes as f64;
             if remaining > 0 && best_possible < threshold {
-                let got: Vec<f64> = returns.iter().zip(&done).filter(|(_, &d)| d).map(|(r, _)| *r).collect();
+                let got: Vec<f64> = returns
+                    .iter()
+                    .zip(&done)
+                    .filter(|(_, &d)| d)
+                    .map(|(r, _)| *r)
+                    .collect();
                 let mut r = EvalResult::from_returns(got, false);
                 r.mean = best_possible;
                 return Ok(r);
@@ -88,13 +106,18 @@ pub fn evaluate_greedy(
     Ok(EvalResult::from_returns(returns, true))
 }
 
-/// The tutorial's criterion: the mean of the last `n_trials` test returns.
+/// The tutorial's criterion: the mean of the last `n_trials` values, skipping NaN (an
+/// evaluation that gave up early); NaN when there is none.
 pub fn rolling_mean(xs: &[f64], n_trials: usize) -> f64 {
     let tail = &xs[xs.len().saturating_sub(n_trials)..];
-    if tail.is_empty() {
+    let (sum, n) = tail
+        .iter()
+        .filter(|x| !x.is_nan())
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
         return f64::NAN;
     }
-    tail.iter().sum::<f64>() / tail.len() as f64
+    sum / n as f64
 }
 
 #[cfg(test)]
@@ -106,6 +129,7 @@ mod tests {
         assert_eq!(rolling_mean(&[1.0, 2.0, 3.0, 4.0], 2), 3.5);
         assert_eq!(rolling_mean(&[1.0, 2.0], 100), 1.5);
         assert!(rolling_mean(&[], 3).is_nan());
+        assert_eq!(rolling_mean(&[1.0, f64::NAN, 3.0], 3), 2.0);
     }
 
     #[test]

@@ -23,3 +23,7 @@ pub mod optim;
 pub mod update;
 
 pub use config::{PpoConfig, PpoOverrides, Preset};
+pub mod checkpoint;
+pub mod local;
+pub mod run_log;
+pub mod summary;

@@ -29,7 +29,13 @@ pub fn log_prob_and_entropy(logits: &Tensor, actions: &Tensor) -> (Tensor, Tenso
 /// smooth L1 (`0.5 x^2` if `|x| < 1`, else `|x| - 0.5`, with `x = v - R`) or squared error `x^2`.
 /// With `clip = Some(eps)`, PPO's clipped value loss
 /// `max(l(v, R), l(v_old + clip(v - v_old, -eps, eps), R))`.
-pub fn value_loss(pred: &Tensor, target: &Tensor, old_values: &Tensor, kind: ValueLossKind, clip: Option<f64>) -> Tensor {
+pub fn value_loss(
+    pred: &Tensor,
+    target: &Tensor,
+    old_values: &Tensor,
+    kind: ValueLossKind,
+    clip: Option<f64>,
+) -> Tensor {
     let per_sample = |v: &Tensor| -> Tensor {
         match kind {
             ValueLossKind::SmoothL1 => v.smooth_l1_loss(target, tch::Reduction::None, 1.0),
@@ -61,7 +67,11 @@ pub fn approx_kl(log_ratio: &Tensor) -> Tensor {
 
 /// Fraction of samples whose ratio left `[1 - epsilon, 1 + epsilon]`.
 pub fn clip_fraction(ratio: &Tensor, epsilon: f64) -> Tensor {
-    (ratio - 1.0).abs().gt(epsilon).to_kind(Kind::Float).mean(Kind::Float)
+    (ratio - 1.0)
+        .abs()
+        .gt(epsilon)
+        .to_kind(Kind::Float)
+        .mean(Kind::Float)
 }
 
 /// `1 - Var(R - v) / Var(R)`: how much of the returns' variance the value predictions
@@ -75,7 +85,12 @@ pub fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
     let mt = mean(&mut target.iter().map(|&x| x as f64));
     let var_t = mean(&mut target.iter().map(|&x| (x as f64 - mt).powi(2)));
     let md = mean(&mut target.iter().zip(pred).map(|(&t, &p)| (t - p) as f64));
-    let var_d = mean(&mut target.iter().zip(pred).map(|(&t, &p)| ((t - p) as f64 - md).powi(2)));
+    let var_d = mean(
+        &mut target
+            .iter()
+            .zip(pred)
+            .map(|(&t, &p)| ((t - p) as f64 - md).powi(2)),
+    );
     if var_t == 0.0 {
         f64::NAN
     } else {
@@ -114,7 +129,10 @@ mod tests {
 
     #[test]
     fn ratio_by_hand() {
-        let r = vals(&policy_ratio(&t(&[0.0, (0.5f32).ln()]), &t(&[(0.5f32).ln(), 0.0])));
+        let r = vals(&policy_ratio(
+            &t(&[0.0, (0.5f32).ln()]),
+            &t(&[(0.5f32).ln(), 0.0]),
+        ));
         assert!(close(&r, &[2.0, 0.5]), "{r:?}");
     }
 
@@ -134,8 +152,20 @@ mod tests {
         let pred = t(&[1.5, -2.0]);
         let target = t(&[1.0, 1.0]);
         let old = t(&[1.5, -2.0]);
-        assert!(close(&vals(&value_loss(&pred, &target, &old, ValueLossKind::SmoothL1, None)), &[0.125, 2.5]));
-        assert!(close(&vals(&value_loss(&pred, &target, &old, ValueLossKind::Mse, None)), &[0.25, 9.0]));
+        assert!(close(
+            &vals(&value_loss(
+                &pred,
+                &target,
+                &old,
+                ValueLossKind::SmoothL1,
+                None
+            )),
+            &[0.125, 2.5]
+        ));
+        assert!(close(
+            &vals(&value_loss(&pred, &target, &old, ValueLossKind::Mse, None)),
+            &[0.25, 9.0]
+        ));
     }
 
     /// Clipped value loss with eps 0.2: old 0, pred 1, target 1: unclipped loss 0, clipped
@@ -143,7 +173,13 @@ mod tests {
     /// inside the clip both are 0.81.
     #[test]
     fn clipped_value_loss_by_hand() {
-        let l = value_loss(&t(&[1.0, 0.1]), &t(&[1.0, 1.0]), &t(&[0.0, 0.0]), ValueLossKind::Mse, Some(0.2));
+        let l = value_loss(
+            &t(&[1.0, 0.1]),
+            &t(&[1.0, 1.0]),
+            &t(&[0.0, 0.0]),
+            ValueLossKind::Mse,
+            Some(0.2),
+        );
         assert!(close(&vals(&l), &[0.64, 0.81]), "{:?}", vals(&l));
     }
 

@@ -47,7 +47,9 @@ impl FlatAdam {
         let _ = self.exp_avg_sq.g_mul_scalar_(self.beta2);
         let _ = self.exp_avg_sq.addcmul_(grad, &(grad * (1.0 - self.beta2)));
         let denom = self.exp_avg_sq.sqrt() / bias2.sqrt() + self.epsilon;
-        let _ = params.shallow_clone().addcdiv_(&(&self.exp_avg * (-lr / bias1)), &denom);
+        let _ = params
+            .shallow_clone()
+            .addcdiv_(&(&self.exp_avg * (-lr / bias1)), &denom);
     }
 }
 
@@ -94,7 +96,10 @@ mod tests {
         adam.step(&p, &g, 0.1);
         let mut out = [0f32; 3];
         p.copy_data(&mut out, 3);
-        assert!((out[0] - 0.9).abs() < 1e-6 && (out[1] + 0.9).abs() < 1e-6 && out[2] == 0.5, "{out:?}");
+        assert!(
+            (out[0] - 0.9).abs() < 1e-6 && (out[1] + 0.9).abs() < 1e-6 && out[2] == 0.5,
+            "{out:?}"
+        );
     }
 
     /// Several steps against tch's stock Adam (libtorch's torch.optim.Adam) on the same
@@ -102,7 +107,9 @@ mod tests {
     #[test]
     fn matches_stock_adam() {
         let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-        let w = vs.root().var_copy("w", &Tensor::from_slice(&[1.0f32, -2.0, 3.0, 0.5]));
+        let w = vs
+            .root()
+            .var_copy("w", &Tensor::from_slice(&[1.0f32, -2.0, 3.0, 0.5]));
         let mut stock = tch::nn::Adam::default().eps(1e-5).build(&vs, 0.01).unwrap();
         let mine = Tensor::from_slice(&[1.0f32, -2.0, 3.0, 0.5]);
         let mut adam = FlatAdam::new(&mine, 1e-5);
@@ -113,11 +120,15 @@ mod tests {
             loss.backward();
             stock.step();
             let leaf = mine.detach().set_requires_grad(true);
-            let loss2 = (&leaf - &target).square().sum(Kind::Float) * (&leaf).sum(Kind::Float).cos();
+            let loss2 =
+                (&leaf - &target).square().sum(Kind::Float) * (&leaf).sum(Kind::Float).cos();
             let g = Tensor::run_backward(&[loss2], &[&leaf], false, false);
             adam.step(&mine, &g[0], 0.01);
         }
-        assert!(w.detach().allclose(&mine, 1e-5, 1e-6, false), "{w:?} vs {mine:?}");
+        assert!(
+            w.detach().allclose(&mine, 1e-5, 1e-6, false),
+            "{w:?} vs {mine:?}"
+        );
     }
 
     /// Norm 5 ([3, 4]) clipped to 1 -> [0.6, 0.8]; a norm under the limit is untouched.

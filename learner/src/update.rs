@@ -66,7 +66,9 @@ impl PpoUpdater {
             if cfg.shuffle {
                 order.shuffle(&mut self.rng);
             }
-            let order_t = cfg.shuffle.then(|| Tensor::from_slice(&order).to_device(self.policy.device()));
+            let order_t = cfg
+                .shuffle
+                .then(|| Tensor::from_slice(&order).to_device(self.policy.device()));
             let mut epoch_kl = Tensor::zeros([], (Kind::Float, self.policy.device()));
             let mut epoch_steps = 0;
             for start in (0..n).step_by(mb) {
@@ -75,7 +77,11 @@ impl PpoUpdater {
                     Some(o) => t.index_select(0, &o.narrow(0, start as i64, len as i64)),
                     None => t.narrow(0, start as i64, len as i64),
                 };
-                let (mb_obs, mb_actions, mb_old_logp) = (pick(&batch.obs), pick(&batch.actions), pick(&batch.behavior_log_probs));
+                let (mb_obs, mb_actions, mb_old_logp) = (
+                    pick(&batch.obs),
+                    pick(&batch.actions),
+                    pick(&batch.behavior_log_probs),
+                );
                 let (mb_returns, mb_old_values) = (pick(&batch.returns), pick(&batch.values));
                 let mut mb_adv = pick(&advantages);
                 if cfg.normalize_advantages == AdvantageNorm::Minibatch && len > 1 {
@@ -90,7 +96,13 @@ impl PpoUpdater {
                 let policy_loss = -(loss::reduce(&surrogate, cfg.policy_loss_reduction)
                     + loss::reduce(&entropy, cfg.policy_loss_reduction) * cfg.entropy_coefficient);
                 let value_loss = loss::reduce(
-                    &loss::value_loss(&values, &mb_returns, &mb_old_values, cfg.value_loss, clip_value),
+                    &loss::value_loss(
+                        &values,
+                        &mb_returns,
+                        &mb_old_values,
+                        cfg.value_loss,
+                        clip_value,
+                    ),
                     cfg.value_loss_reduction,
                 );
                 let total = &policy_loss + &value_loss * cfg.value_coefficient;
@@ -120,7 +132,9 @@ impl PpoUpdater {
                 epoch_steps += 1;
             }
             epochs += 1;
-            if cfg.target_kl > 0.0 && epoch_kl.double_value(&[]) / epoch_steps as f64 > cfg.target_kl {
+            if cfg.target_kl > 0.0
+                && epoch_kl.double_value(&[]) / epoch_steps as f64 > cfg.target_kl
+            {
                 break;
             }
         }
@@ -134,7 +148,11 @@ impl PpoUpdater {
             approx_kl: s[3] as f64 / k,
             clip_fraction: s[4] as f64 / k,
             explained_variance: batch.explained_variance,
-            grad_norm: if cfg.max_grad_norm > 0.0 { grad_norm_sum / k } else { f64::NAN },
+            grad_norm: if cfg.max_grad_norm > 0.0 {
+                grad_norm_sum / k
+            } else {
+                f64::NAN
+            },
             learning_rate: lr,
             epochs,
             gradient_steps: steps,

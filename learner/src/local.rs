@@ -1,0 +1,257 @@
+//! In-process training: the actor's collector and the learner's update in one process, no
+//! shared memory. Used by `learner --in-process`, by the tutorial preset (`seed`, one
+//! episode per update) and by tests; it runs the same collection, batch and update code as
+//! the distributed run.
+
+use crate::batch::{build_episode_batch, build_gae_batch, Segment};
+use crate::checkpoint::{self, TrainingState};
+use crate::config::{parse_device, AdvantageKind, PpoConfig, SolvedCriterion};
+use crate::evaluate::evaluate_greedy;
+use crate::optim::annealed_lr;
+use crate::run_log::{RunLog, StopReason};
+use crate::summary::Summary;
+use crate::update::PpoUpdater;
+use anyhow::{Context, Result};
+use proxima_actor::collect::{Collector, OwnedEpisode};
+use proxima_actor::{actor_seed, OwnedRollout};
+use proxima_policy::Policy;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Seed of the `k`-th evaluation's first episode: far from every training seed, fresh each time.
+pub fn eval_seed(run_seed: u64, k: u64) -> u64 {
+    run_seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(1 << 40)
+        .wrapping_add(k * 10_000)
+}
+
+/// Trains until solved, a budget is spent or `stop` is set. With `run_dir`, writes
+/// `metrics.csv`, `config.toml`, checkpoints and `summary.json` there.
+pub fn train_in_process(
+    cfg: &PpoConfig,
+    run_dir: Option<&Path>,
+    stop: &AtomicBool,
+    quiet: bool,
+) -> Result<Summary> {
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    let device = parse_device(&cfg.device).map_err(anyhow::Error::msg)?;
+    tch::manual_seed(cfg.seed as i64);
+    let spec = proxima_envs::make(&cfg.env_id)?.spec().clone();
+    let (obs_dim, num_actions) = (
+        spec.observation_space.dim(),
+        match spec.action_space {
+            proxima_envs::Space::Discrete { n } => n,
+            _ => anyhow::bail!(
+                "{} has a continuous action space; only discrete actions are trained so far",
+                cfg.env_id
+            ),
+        },
+    );
+    let arch = cfg.policy_arch(obs_dim, num_actions);
+    let policy = Policy::new(&arch, device)?;
+    let mut updater = PpoUpdater::new(policy, cfg);
+    if let Some(dir) = run_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating run directory {}", dir.display()))?;
+        std::fs::write(dir.join("config.toml"), cfg.to_toml())?;
+    }
+    let mut log = RunLog::new(
+        cfg,
+        run_dir.map(|d| d.join("metrics.csv")).as_deref(),
+        quiet,
+    )?;
+    let act_with_dropout = cfg.dropout > 0.0;
+    let reason = match cfg.advantage {
+        AdvantageKind::Gae => {
+            let (t, e) = (cfg.rollout_steps as usize, cfg.num_envs as usize);
+            let mut collector = Collector::new(
+                &cfg.env_id,
+                e,
+                num_actions,
+                actor_seed(cfg.seed, 0),
+                act_with_dropout,
+            )?;
+            let mut rollouts: Vec<OwnedRollout> = (0..cfg.segments_per_batch())
+                .map(|_| OwnedRollout::new(t as u32, e as u32, obs_dim as u32))
+                .collect::<Result<_, _>>()?;
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    break StopReason::Interrupted;
+                }
+                for r in rollouts.iter_mut() {
+                    collector.collect(&updater.policy, t, &mut r.sections_mut())?;
+                    log.env_steps += (t * e) as u64;
+                    log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
+                }
+                let segments: Vec<Segment<'_>> = rollouts.iter().map(|r| r.segment()).collect();
+                let batch = build_gae_batch(&updater.policy, &segments, cfg)?;
+                let lr = if cfg.anneal_lr {
+                    annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
+                } else {
+                    cfg.learning_rate
+                };
+                let metrics = updater.update(&batch, cfg, lr);
+                if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
+                    let eval = evaluate_greedy(
+                        &updater.policy,
+                        &cfg.env_id,
+                        cfg.eval_episodes as usize,
+                        eval_seed(cfg.seed, log.test_returns.len() as u64),
+                        (cfg.solved_criterion == SolvedCriterion::GreedyMean)
+                            .then_some(cfg.reward_threshold),
+                    )
+                    .map_err(anyhow::Error::msg)?;
+                    log.add_eval(eval);
+                }
+                log.add_update(metrics, 0.0, 0, 0)?;
+                if let Some(r) = log.stop_reason() {
+                    break r;
+                }
+                maybe_checkpoint(cfg, run_dir, &updater, &log)?;
+            }
+        }
+        AdvantageKind::EpisodeReturns => {
+            let mut collector = Collector::new(
+                &cfg.env_id,
+                1,
+                num_actions,
+                actor_seed(cfg.seed, 0),
+                act_with_dropout,
+            )?;
+            let mut episode = OwnedEpisode::default();
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    break StopReason::Interrupted;
+                }
+                collector.collect_episode(&updater.policy, &mut episode)?;
+                log.env_steps += episode.len() as u64;
+                log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
+                let batch = build_episode_batch(&updater.policy, &episode.segment(obs_dim), cfg)?;
+                let lr = if cfg.anneal_lr {
+                    annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
+                } else {
+                    cfg.learning_rate
+                };
+                let metrics = updater.update(&batch, cfg, lr);
+                if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
+                    let eval = evaluate_greedy(
+                        &updater.policy,
+                        &cfg.env_id,
+                        cfg.eval_episodes as usize,
+                        eval_seed(cfg.seed, log.test_returns.len() as u64),
+                        None,
+                    )
+                    .map_err(anyhow::Error::msg)?;
+                    log.add_eval(eval);
+                }
+                log.add_update(metrics, 0.0, 0, 0)?;
+                if let Some(r) = log.stop_reason() {
+                    break r;
+                }
+                maybe_checkpoint(cfg, run_dir, &updater, &log)?;
+            }
+        }
+    };
+    if !quiet {
+        println!("{}", log.final_line(&reason));
+    }
+    if let Some(dir) = run_dir {
+        checkpoint::save(
+            dir,
+            &cfg.env_id,
+            &updater.policy,
+            &updater.adam,
+            &training_state(cfg, &updater, &log),
+        )?;
+    }
+    let summary = Summary::from_log(&log, &reason);
+    if let Some(dir) = run_dir {
+        summary.write(dir)?;
+    }
+    Ok(summary)
+}
+
+fn maybe_checkpoint(
+    cfg: &PpoConfig,
+    run_dir: Option<&Path>,
+    updater: &PpoUpdater,
+    log: &RunLog,
+) -> Result<()> {
+    if let Some(dir) = run_dir {
+        if cfg.checkpoint_interval > 0 && log.updates % cfg.checkpoint_interval as u64 == 0 {
+            checkpoint::save(
+                dir,
+                &cfg.env_id,
+                &updater.policy,
+                &updater.adam,
+                &training_state(cfg, updater, log),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// The counters of a checkpoint.
+pub fn training_state(cfg: &PpoConfig, updater: &PpoUpdater, log: &RunLog) -> TrainingState {
+    TrainingState {
+        updates: log.updates,
+        env_steps: log.env_steps,
+        episodes: log.episodes,
+        policy_version: log.updates,
+        wall_seconds: log.wall_seconds(),
+        adam_step: updater.adam.step,
+        solved: log.solved,
+        train_returns: log.train_returns.clone(),
+        test_returns: log.test_returns.clone(),
+        policy_losses: log.policy_losses.clone(),
+        value_losses: log.value_losses.clone(),
+        config: cfg.clone(),
+    }
+}
+
+/// Views of the actor crate's owned buffers as the learner's [`Segment`].
+trait AsSegment {
+    fn segment(&self) -> Segment<'_>;
+}
+
+impl AsSegment for OwnedRollout {
+    fn segment(&self) -> Segment<'_> {
+        let s = self.sections();
+        Segment {
+            num_steps: self.layout().num_steps() as usize,
+            num_envs: self.layout().num_envs() as usize,
+            obs_dim: self.layout().obs_dim() as usize,
+            observations: s.observations,
+            actions: s.actions,
+            behavior_log_probs: s.behavior_log_probs,
+            behavior_values: s.behavior_values,
+            rewards: s.rewards,
+            terminated: s.terminated,
+            truncated: s.truncated,
+            final_observations: s.final_observations,
+        }
+    }
+}
+
+trait EpisodeSegment {
+    fn segment(&self, obs_dim: usize) -> Segment<'_>;
+}
+
+impl EpisodeSegment for OwnedEpisode {
+    fn segment(&self, obs_dim: usize) -> Segment<'_> {
+        Segment {
+            num_steps: self.len(),
+            num_envs: 1,
+            obs_dim,
+            observations: &self.observations,
+            actions: &self.actions,
+            behavior_log_probs: &self.behavior_log_probs,
+            behavior_values: &self.behavior_values,
+            rewards: &self.rewards,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            final_observations: &[],
+        }
+    }
+}

@@ -1,0 +1,320 @@
+//! The bookkeeping of a training run: counters, the per-update metrics (CSV in the run
+//! directory, written row by row so a crash loses nothing already measured), the
+//! tutorial-style progress lines and the decision to stop.
+
+use crate::config::{PpoConfig, SolvedCriterion};
+use crate::evaluate::{rolling_mean, EvalResult};
+use crate::update::UpdateMetrics;
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::time::Instant;
+
+/// Why a run stopped.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    Solved,
+    MaxUpdates,
+    MaxEnvSteps,
+    MaxSeconds,
+    /// Ctrl-C, SIGTERM or a stop request.
+    Interrupted,
+    Failed(String),
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Solved => write!(f, "solved"),
+            Self::MaxUpdates => write!(f, "the update budget (max_updates) was spent"),
+            Self::MaxEnvSteps => write!(f, "the step budget (max_env_steps) was spent"),
+            Self::MaxSeconds => write!(f, "the time budget (max_seconds) was spent"),
+            Self::Interrupted => write!(f, "interrupted"),
+            Self::Failed(e) => write!(f, "failed: {e}"),
+        }
+    }
+}
+
+/// One row of `metrics.csv`: one update.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    pub update: u64,
+    pub env_steps: u64,
+    pub episodes: u64,
+    /// Seconds since the learner started (continues across a resume).
+    pub wall_seconds: f64,
+    /// Mean return of the last n_trials training episodes.
+    pub train_return_mean: f64,
+    /// Mean return of the last evaluation (NaN before the first).
+    pub test_return: f64,
+    /// Mean of the last n_trials evaluation means (the tutorial's "mean test rewards").
+    pub test_return_rolling: f64,
+    #[serde(flatten)]
+    pub update_metrics: UpdateMetrics,
+    /// Environment steps per second over the last update interval.
+    pub steps_per_second: f64,
+    /// Mean policy lag of the batch, in versions.
+    pub policy_lag: f64,
+    /// Rollouts rejected as invalid so far.
+    pub rejected_rollouts: u64,
+    /// Rollouts dropped as older than max_policy_lag so far.
+    pub stale_rollouts: u64,
+}
+
+const CSV_COLUMNS: &[&str] = &[
+    "update",
+    "env_steps",
+    "episodes",
+    "wall_seconds",
+    "train_return_mean",
+    "test_return",
+    "test_return_rolling",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "grad_norm",
+    "learning_rate",
+    "epochs",
+    "steps_per_second",
+    "policy_lag",
+    "rejected_rollouts",
+    "stale_rollouts",
+];
+
+impl MetricsRow {
+    fn csv_line(&self) -> String {
+        let m = &self.update_metrics;
+        format!(
+            "{},{},{},{:.4},{:.3},{:.3},{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{},{:.1},{:.3},{},{}",
+            self.update,
+            self.env_steps,
+            self.episodes,
+            self.wall_seconds,
+            self.train_return_mean,
+            self.test_return,
+            self.test_return_rolling,
+            m.policy_loss,
+            m.value_loss,
+            m.entropy,
+            m.approx_kl,
+            m.clip_fraction,
+            m.explained_variance,
+            m.grad_norm,
+            m.learning_rate,
+            m.epochs,
+            self.steps_per_second,
+            self.policy_lag,
+            self.rejected_rollouts,
+            self.stale_rollouts
+        )
+    }
+}
+
+/// Counters and histories of one run.
+pub struct RunLog {
+    cfg: PpoConfig,
+    start: Instant,
+    /// Wall seconds already spent before this process (a resumed run).
+    pub wall_offset: f64,
+    pub updates: u64,
+    pub env_steps: u64,
+    pub episodes: u64,
+    /// Return of every finished training episode, in order.
+    pub train_returns: Vec<f64>,
+    /// Mean of every evaluation, in order (NaN for one that gave up early).
+    pub test_returns: Vec<f64>,
+    pub policy_losses: Vec<f64>,
+    pub value_losses: Vec<f64>,
+    pub last_eval: Option<EvalResult>,
+    pub solved: bool,
+    csv: Option<BufWriter<File>>,
+    last_rate_mark: (f64, u64),
+    quiet: bool,
+}
+
+impl RunLog {
+    /// A log for `cfg`; with `metrics_csv`, appends rows there (writing the header when the
+    /// file is new). `quiet` silences progress lines.
+    pub fn new(cfg: &PpoConfig, metrics_csv: Option<&Path>, quiet: bool) -> std::io::Result<Self> {
+        let csv = match metrics_csv {
+            Some(path) => {
+                let fresh = !path.exists() || std::fs::metadata(path)?.len() == 0;
+                let f = std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)?;
+                let mut w = BufWriter::new(f);
+                if fresh {
+                    writeln!(w, "{}", CSV_COLUMNS.join(","))?;
+                    w.flush()?;
+                }
+                Some(w)
+            }
+            None => None,
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            start: Instant::now(),
+            wall_offset: 0.0,
+            updates: 0,
+            env_steps: 0,
+            episodes: 0,
+            train_returns: Vec::new(),
+            test_returns: Vec::new(),
+            policy_losses: Vec::new(),
+            value_losses: Vec::new(),
+            last_eval: None,
+            solved: false,
+            csv,
+            last_rate_mark: (0.0, 0),
+            quiet,
+        })
+    }
+
+    /// Seconds since the run started (including earlier processes of a resumed run).
+    pub fn wall_seconds(&self) -> f64 {
+        self.wall_offset + self.start.elapsed().as_secs_f64()
+    }
+
+    pub fn add_episodes(&mut self, returns: impl IntoIterator<Item = f64>) {
+        for r in returns {
+            self.train_returns.push(r);
+            self.episodes += 1;
+        }
+    }
+
+    /// Records an evaluation and decides whether the run is solved by the configured criterion.
+    /// An evaluation that gave up early is recorded as NaN (its mean is only a bound).
+    pub fn add_eval(&mut self, eval: EvalResult) {
+        self.test_returns
+            .push(if eval.complete { eval.mean } else { f64::NAN });
+        self.solved = match self.cfg.solved_criterion {
+            SolvedCriterion::GreedyMean => eval.solved(self.cfg.reward_threshold),
+            SolvedCriterion::RollingTestMean => {
+                rolling_mean(&self.test_returns, self.cfg.n_trials as usize)
+                    >= self.cfg.reward_threshold
+            }
+        };
+        self.last_eval = Some(eval);
+    }
+
+    /// Records one update's metrics (the counters must already include its steps), appends
+    /// the CSV row and prints a progress line every print_interval updates.
+    pub fn add_update(
+        &mut self,
+        m: UpdateMetrics,
+        policy_lag: f64,
+        rejected: u64,
+        stale: u64,
+    ) -> std::io::Result<MetricsRow> {
+        self.updates += 1;
+        self.policy_losses.push(m.policy_loss);
+        self.value_losses.push(m.value_loss);
+        let now = self.wall_seconds();
+        let (t0, s0) = self.last_rate_mark;
+        let steps_per_second = if now > t0 {
+            (self.env_steps - s0) as f64 / (now - t0)
+        } else {
+            0.0
+        };
+        self.last_rate_mark = (now, self.env_steps);
+        let n = self.cfg.n_trials as usize;
+        let row = MetricsRow {
+            update: self.updates,
+            env_steps: self.env_steps,
+            episodes: self.episodes,
+            wall_seconds: now,
+            train_return_mean: rolling_mean(&self.train_returns, n),
+            test_return: self.test_returns.last().copied().unwrap_or(f64::NAN),
+            test_return_rolling: rolling_mean(&self.test_returns, n),
+            update_metrics: m,
+            steps_per_second,
+            policy_lag,
+            rejected_rollouts: rejected,
+            stale_rollouts: stale,
+        };
+        if let Some(w) = &mut self.csv {
+            writeln!(w, "{}", row.csv_line())?;
+            w.flush()?;
+        }
+        if !self.quiet && self.updates % self.cfg.print_interval as u64 == 0 {
+            println!("{}", self.progress_line(&row));
+        }
+        Ok(row)
+    }
+
+    /// The tutorial's progress line plus steps, throughput and lag.
+    pub fn progress_line(&self, row: &MetricsRow) -> String {
+        let n = self.cfg.n_trials as usize;
+        let mean_abs = |xs: &[f64]| {
+            let tail = &xs[xs.len().saturating_sub(n)..];
+            tail.iter().map(|x| x.abs()).sum::<f64>() / tail.len().max(1) as f64
+        };
+        format!(
+            "Update: {:4} | Steps: {:7} | Mean Train Rewards: {:5.1} | Mean Test Rewards: {:5.1} | Mean Abs Policy Loss: {:5.2} | Mean Abs Value Loss: {:5.2} | {:7.0} steps/s | lag {:.2}",
+            row.update,
+            row.env_steps,
+            row.train_return_mean,
+            row.test_return_rolling,
+            mean_abs(&self.policy_losses),
+            mean_abs(&self.value_losses),
+            row.steps_per_second,
+            row.policy_lag
+        )
+    }
+
+    /// Whether to stop now, and why (checked after each update).
+    pub fn stop_reason(&self) -> Option<StopReason> {
+        let c = &self.cfg;
+        if self.solved {
+            Some(StopReason::Solved)
+        } else if c.max_updates > 0 && self.updates >= c.max_updates {
+            Some(StopReason::MaxUpdates)
+        } else if c.max_env_steps > 0 && self.env_steps >= c.max_env_steps {
+            Some(StopReason::MaxEnvSteps)
+        } else if c.max_seconds > 0.0 && self.wall_seconds() >= c.max_seconds {
+            Some(StopReason::MaxSeconds)
+        } else {
+            None
+        }
+    }
+
+    /// The final line: when the threshold was reached, or why the run stopped.
+    pub fn final_line(&self, reason: &StopReason) -> String {
+        let eval = self
+            .last_eval
+            .as_ref()
+            .map(|e| {
+                if e.complete {
+                    format!(
+                        "last evaluation: mean {:.1} over {} greedy episodes",
+                        e.mean,
+                        e.returns.len()
+                    )
+                } else {
+                    "last evaluation: below the threshold".to_string()
+                }
+            })
+            .unwrap_or_else(|| "no evaluation yet".into());
+        match reason {
+            StopReason::Solved => format!(
+                "Reached reward threshold {} in {} updates, {} environment steps, {:.2} s ({eval})",
+                self.cfg.reward_threshold,
+                self.updates,
+                self.env_steps,
+                self.wall_seconds()
+            ),
+            other => format!(
+                "Stopped ({other}) after {} updates, {} environment steps, {:.2} s, not solved ({eval})",
+                self.updates,
+                self.env_steps,
+                self.wall_seconds()
+            ),
+        }
+    }
+}

@@ -1,0 +1,48 @@
+//! `summary.json`: the machine-readable result of a run.
+
+use crate::run_log::{RunLog, StopReason};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const SUMMARY_FILE: &str = "summary.json";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// The run reached its goal by the configured criterion.
+    pub solved: bool,
+    pub stop_reason: StopReason,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub episodes: u64,
+    /// Seconds from the learner's start to the end of the run.
+    pub wall_seconds: f64,
+    /// Mean of the last evaluation (an upper bound when that evaluation gave up early;
+    /// see `eval_complete`), NaN is written as null.
+    pub eval_mean_return: Option<f64>,
+    pub eval_episodes: usize,
+    pub eval_complete: bool,
+}
+
+impl Summary {
+    pub fn from_log(log: &RunLog, reason: &StopReason) -> Self {
+        let eval = log.last_eval.as_ref();
+        Self {
+            solved: *reason == StopReason::Solved,
+            stop_reason: reason.clone(),
+            env_steps: log.env_steps,
+            updates: log.updates,
+            episodes: log.episodes,
+            wall_seconds: log.wall_seconds(),
+            eval_mean_return: eval.map(|e| e.mean).filter(|m| m.is_finite()),
+            eval_episodes: eval.map(|e| e.returns.len()).unwrap_or(0),
+            eval_complete: eval.map(|e| e.complete).unwrap_or(false),
+        }
+    }
+
+    /// Writes `dir/summary.json` atomically.
+    pub fn write(&self, dir: &Path) -> std::io::Result<()> {
+        let json = serde_json::to_vec_pretty(self).expect("Summary serialises");
+        proxima_policy::checkpoint::atomic_write(&dir.join(SUMMARY_FILE), &json)
+            .map_err(std::io::Error::other)
+    }
+}
