@@ -18,7 +18,9 @@ impl std::str::FromStr for Activation {
         match s {
             "relu" => Ok(Self::Relu),
             "tanh" => Ok(Self::Tanh),
-            other => Err(format!("unknown activation '{other}': use 'relu' or 'tanh'")),
+            other => Err(format!(
+                "unknown activation '{other}': use 'relu' or 'tanh'"
+            )),
         }
     }
 }
@@ -111,7 +113,12 @@ impl PolicyArch {
             .into_iter()
             .map(|(name, shape)| {
                 let len = shape.iter().product();
-                let info = ParamInfo { name, shape, offset, len };
+                let info = ParamInfo {
+                    name,
+                    shape,
+                    offset,
+                    len,
+                };
                 offset += len;
                 info
             })
@@ -132,7 +139,10 @@ impl PolicyArch {
             ));
         }
         if self.hidden == 0 || self.hidden > 65_536 {
-            return Err(format!("hidden_dimensions must be in 1..=65536, got {}", self.hidden));
+            return Err(format!(
+                "hidden_dimensions must be in 1..=65536, got {}",
+                self.hidden
+            ));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("dropout must be in [0, 1), got {}", self.dropout));

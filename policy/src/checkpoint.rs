@@ -29,13 +29,19 @@ pub struct PolicyFile {
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: not a valid policy file: {reason}")]
     Invalid { path: String, reason: String },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io { path: path.display().to_string(), source }
+    move |source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    }
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename.
@@ -63,14 +69,22 @@ fn forward_description(arch: &PolicyArch) -> String {
 
 /// Writes `policy.safetensors` and `policy.json` into `dir` (which must exist).
 /// `flat` is the parameter buffer in [`PolicyArch::layout`] order.
-pub fn write_policy(dir: &Path, env_id: &str, arch: &PolicyArch, flat: &[f32]) -> Result<(), CheckpointError> {
+pub fn write_policy(
+    dir: &Path,
+    env_id: &str,
+    arch: &PolicyArch,
+    flat: &[f32],
+) -> Result<(), CheckpointError> {
     let layout = arch.layout();
     let expected: usize = layout.iter().map(|p| p.len).sum();
     let weights_path = dir.join(POLICY_WEIGHTS_FILE);
     if flat.len() != expected {
         return Err(CheckpointError::Invalid {
             path: weights_path.display().to_string(),
-            reason: format!("{} parameters given, architecture has {expected}", flat.len()),
+            reason: format!(
+                "{} parameters given, architecture has {expected}",
+                flat.len()
+            ),
         });
     }
     let bytes: Vec<u8> = flat.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -82,10 +96,19 @@ pub fn write_policy(dir: &Path, env_id: &str, arch: &PolicyArch, flat: &[f32]) -
                 .map(|v| (p.name.clone(), v))
         })
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| CheckpointError::Invalid { path: weights_path.display().to_string(), reason: e.to_string() })?;
-    let meta = Some(HashMap::from([("format".to_string(), POLICY_FORMAT.to_string())]));
-    let encoded = safetensors::tensor::serialize(views, &meta)
-        .map_err(|e| CheckpointError::Invalid { path: weights_path.display().to_string(), reason: e.to_string() })?;
+        .map_err(|e| CheckpointError::Invalid {
+            path: weights_path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+    let meta = Some(HashMap::from([(
+        "format".to_string(),
+        POLICY_FORMAT.to_string(),
+    )]));
+    let encoded =
+        safetensors::tensor::serialize(views, &meta).map_err(|e| CheckpointError::Invalid {
+            path: weights_path.display().to_string(),
+            reason: e.to_string(),
+        })?;
     atomic_write(&weights_path, &encoded)?;
     let file = PolicyFile {
         format: POLICY_FORMAT.to_string(),
@@ -102,20 +125,36 @@ pub fn write_policy(dir: &Path, env_id: &str, arch: &PolicyArch, flat: &[f32]) -
 pub fn read_policy(dir: &Path) -> Result<(PolicyFile, Vec<f32>), CheckpointError> {
     let json_path = dir.join(POLICY_ARCH_FILE);
     let text = std::fs::read(&json_path).map_err(io_err(&json_path))?;
-    let file: PolicyFile = serde_json::from_slice(&text)
-        .map_err(|e| CheckpointError::Invalid { path: json_path.display().to_string(), reason: e.to_string() })?;
+    let file: PolicyFile = serde_json::from_slice(&text).map_err(|e| CheckpointError::Invalid {
+        path: json_path.display().to_string(),
+        reason: e.to_string(),
+    })?;
     let weights_path = dir.join(POLICY_WEIGHTS_FILE);
-    let invalid = |reason: String| CheckpointError::Invalid { path: weights_path.display().to_string(), reason };
+    let invalid = |reason: String| CheckpointError::Invalid {
+        path: weights_path.display().to_string(),
+        reason,
+    };
     let bytes = std::fs::read(&weights_path).map_err(io_err(&weights_path))?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| invalid(e.to_string()))?;
     let layout = file.arch.layout();
     let mut flat = vec![0f32; layout.iter().map(|p| p.len).sum()];
     for p in &layout {
-        let t = st.tensor(&p.name).map_err(|e| invalid(format!("{}: {e}", p.name)))?;
+        let t = st
+            .tensor(&p.name)
+            .map_err(|e| invalid(format!("{}: {e}", p.name)))?;
         if t.dtype() != safetensors::Dtype::F32 || t.shape() != p.shape.as_slice() {
-            return Err(invalid(format!("{} has dtype {:?} shape {:?}, expected F32 {:?}", p.name, t.dtype(), t.shape(), p.shape)));
+            return Err(invalid(format!(
+                "{} has dtype {:?} shape {:?}, expected F32 {:?}",
+                p.name,
+                t.dtype(),
+                t.shape(),
+                p.shape
+            )));
         }
-        for (dst, chunk) in flat[p.offset..p.offset + p.len].iter_mut().zip(t.data().chunks_exact(4)) {
+        for (dst, chunk) in flat[p.offset..p.offset + p.len]
+            .iter_mut()
+            .zip(t.data().chunks_exact(4))
+        {
             *dst = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
         }
     }
@@ -141,7 +180,9 @@ mod tests {
             shared_backbone: false,
             init: InitScheme::TorchDefault,
         };
-        let flat: Vec<f32> = (0..arch.num_params()).map(|i| i as f32 * 0.5 - 3.0).collect();
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|i| i as f32 * 0.5 - 3.0)
+            .collect();
         let dir = std::env::temp_dir().join(format!("proxima-policy-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         write_policy(&dir, "CartPole-v1", &arch, &flat).unwrap();
@@ -150,13 +191,19 @@ mod tests {
         assert_eq!(file.arch, arch);
         assert_eq!(file.env_id, "CartPole-v1");
         // No temporary file is left behind.
-        let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names.len(), 2, "{names:?}");
         // A truncated weights file is refused with a reason, not a panic.
         let wp = dir.join(POLICY_WEIGHTS_FILE);
         let bytes = std::fs::read(&wp).unwrap();
         std::fs::write(&wp, &bytes[..bytes.len() / 2]).unwrap();
-        assert!(matches!(read_policy(&dir), Err(CheckpointError::Invalid { .. })));
+        assert!(matches!(
+            read_policy(&dir),
+            Err(CheckpointError::Invalid { .. })
+        ));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -55,7 +55,13 @@ impl Policy {
             }
             Ok(())
         })?;
-        Ok(Self { arch: arch.clone(), layout, device, flat, params })
+        Ok(Self {
+            arch: arch.clone(),
+            layout,
+            device,
+            flat,
+            params,
+        })
     }
 
     pub fn arch(&self) -> &PolicyArch {
@@ -135,8 +141,12 @@ impl Policy {
             .f_view([n as i64, d as i64])?
             .f_to_device(self.device)?;
         let (logits, values) = self.forward(&x, train);
-        logits.f_to_device(Device::Cpu)?.f_copy_data(&mut logits_out[..n * a], n * a)?;
-        values.f_to_device(Device::Cpu)?.f_copy_data(&mut values_out[..n], n)?;
+        logits
+            .f_to_device(Device::Cpu)?
+            .f_copy_data(&mut logits_out[..n * a], n * a)?;
+        values
+            .f_to_device(Device::Cpu)?
+            .f_copy_data(&mut values_out[..n], n)?;
         Ok(())
     }
 
@@ -144,7 +154,10 @@ impl Policy {
     pub fn pack_into(&self, dst: &mut [f32]) -> Result<(), PolicyError> {
         let n = self.num_params();
         if dst.len() != n {
-            return Err(PolicyError::WrongParamCount { expected: n, got: dst.len() });
+            return Err(PolicyError::WrongParamCount {
+                expected: n,
+                got: dst.len(),
+            });
         }
         self.flat.f_to_device(Device::Cpu)?.f_copy_data(dst, n)?;
         Ok(())
@@ -162,7 +175,10 @@ impl Policy {
     pub fn load_flat(&mut self, src: &[f32]) -> Result<(), PolicyError> {
         let n = self.num_params();
         if src.len() != n {
-            return Err(PolicyError::WrongParamCount { expected: n, got: src.len() });
+            return Err(PolicyError::WrongParamCount {
+                expected: n,
+                got: src.len(),
+            });
         }
         if let Some(index) = src.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::NonFinite { index });
@@ -186,22 +202,35 @@ fn init_param(
         InitScheme::TorchDefault => {
             // nn.Linear.reset_parameters: kaiming_uniform(a = sqrt(5)) on the weight gives
             // bound 1/sqrt(fan_in); the bias uses the same bound.
-            let fan_in = if is_weight { info.shape[1] } else { layout[index - 1].shape[1] };
+            let fan_in = if is_weight {
+                info.shape[1]
+            } else {
+                layout[index - 1].shape[1]
+            };
             let bound = 1.0 / (fan_in as f64).sqrt();
             let _ = view.f_uniform_(-bound, bound)?;
         }
         InitScheme::Orthogonal => {
             if is_weight {
-                let gain = if info.name.starts_with("actor.layer3") || info.name.starts_with("actor_head") {
+                let gain = if info.name.starts_with("actor.layer3")
+                    || info.name.starts_with("actor_head")
+                {
                     0.01
-                } else if info.name.starts_with("critic.layer3") || info.name.starts_with("critic_head") {
+                } else if info.name.starts_with("critic.layer3")
+                    || info.name.starts_with("critic_head")
+                {
                     1.0
                 } else {
                     std::f64::consts::SQRT_2
                 };
                 let shape: Vec<i64> = info.shape.iter().map(|&d| d as i64).collect();
-                let q = tch::nn::f_init(tch::nn::Init::Orthogonal { gain }, &shape, Device::Cpu, Kind::Float)?
-                    .f_to_device(view.device())?;
+                let q = tch::nn::f_init(
+                    tch::nn::Init::Orthogonal { gain },
+                    &shape,
+                    Device::Cpu,
+                    Kind::Float,
+                )?
+                .f_to_device(view.device())?;
                 view.f_copy_(&q)?;
             } else {
                 let _ = view.f_zero_()?;
@@ -251,8 +280,17 @@ mod tests {
         let flat = p.to_flat_vec().unwrap();
         for (info, param) in p.layout().iter().zip(p.parameters()) {
             let mut v = vec![0f32; info.len];
-            param.detach().contiguous().view([-1]).copy_data(&mut v, info.len);
-            assert_eq!(&flat[info.offset..info.offset + info.len], v.as_slice(), "{}", info.name);
+            param
+                .detach()
+                .contiguous()
+                .view([-1])
+                .copy_data(&mut v, info.len);
+            assert_eq!(
+                &flat[info.offset..info.offset + info.len],
+                v.as_slice(),
+                "{}",
+                info.name
+            );
         }
     }
 
@@ -260,10 +298,16 @@ mod tests {
     fn load_rejects_wrong_length_and_nan() {
         let mut p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let n = p.num_params();
-        assert!(matches!(p.load_flat(&vec![0.0; n - 1]), Err(PolicyError::WrongParamCount { .. })));
+        assert!(matches!(
+            p.load_flat(&vec![0.0; n - 1]),
+            Err(PolicyError::WrongParamCount { .. })
+        ));
         let mut bad = vec![0.0; n];
         bad[7] = f32::NAN;
-        assert!(matches!(p.load_flat(&bad), Err(PolicyError::NonFinite { index: 7 })));
+        assert!(matches!(
+            p.load_flat(&bad),
+            Err(PolicyError::NonFinite { index: 7 })
+        ));
     }
 
     #[test]
@@ -272,10 +316,16 @@ mod tests {
         let p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let flat = p.to_flat_vec().unwrap();
         for info in p.layout() {
-            let fan_in = if info.shape.len() == 2 { info.shape[1] } else { 0 };
+            let fan_in = if info.shape.len() == 2 {
+                info.shape[1]
+            } else {
+                0
+            };
             if fan_in > 0 {
                 let bound = 1.0 / (fan_in as f32).sqrt();
-                assert!(flat[info.offset..info.offset + info.len].iter().all(|v| v.abs() <= bound));
+                assert!(flat[info.offset..info.offset + info.len]
+                    .iter()
+                    .all(|v| v.abs() <= bound));
             }
         }
     }
@@ -290,7 +340,10 @@ mod tests {
         let expected = Tensor::eye(8, (Kind::Float, Device::Cpu)) * 2.0;
         assert!(wwt.allclose(&expected, 1e-5, 1e-5, false));
         // Biases are zero.
-        assert_eq!(p.parameters()[3].abs().sum(Kind::Float).double_value(&[]), 0.0);
+        assert_eq!(
+            p.parameters()[3].abs().sum(Kind::Float).double_value(&[]),
+            0.0
+        );
     }
 
     #[test]
