@@ -195,9 +195,13 @@ impl RunLog {
             .push(if eval.complete { eval.mean } else { f64::NAN });
         self.solved = match self.cfg.solved_criterion {
             SolvedCriterion::GreedyMean => eval.solved(self.cfg.reward_threshold),
+            // The tutorial takes the mean of however many test episodes there are, so one
+            // lucky greedy episode after the first update would count; here the window
+            // must be full.
             SolvedCriterion::RollingTestMean => {
-                rolling_mean(&self.test_returns, self.cfg.n_trials as usize)
-                    >= self.cfg.reward_threshold
+                let n = self.cfg.n_trials as usize;
+                self.test_returns.len() >= n
+                    && rolling_mean(&self.test_returns, n) >= self.cfg.reward_threshold
             }
         };
         self.last_eval = Some(eval);
