@@ -1,1 +1,68 @@
-//! placeholder
+//! The contract between proxima's processes: every wire type, iceoryx2 service name and
+//! service setting, one constructor per service that both sides call, and the validation of
+//! everything that arrives.
+//!
+//! # Layout
+//!
+//! - [`run`]: isolation of one training run: the iceoryx2 [`Config`](iceoryx2::config::Config)
+//!   derived from the run name (shm prefix, root path), [`open_node`], and the run's files:
+//!   [`claim_run`] before a run starts, [`remove_run_files`] / [`leftover_files`] after.
+//! - [`shutdown`]: the one SIGINT/SIGTERM handler of every proxima process (iceoryx2's own
+//!   signal handling is disabled by [`open_node`]).
+//! - [`spec`]: [`RunSpec`], the learner's description of the run (environment, spaces, policy
+//!   architecture, sizes), and its bincode encoding.
+//! - [`layout`]: [`RolloutLayout`], the order and size of the f32 sections in one rollout
+//!   payload, and the borrowed section views [`RolloutSections`] / [`RolloutSectionsMut`].
+//! - [`wire`]: the fixed `#[repr(C)]` headers and messages that travel in shared memory:
+//!   [`WeightsHeader`], [`RolloutHeader`], [`ControlMessage`], stop reasons.
+//! - [`services`]: service names and every QoS setting in one place ([`services::settings`]),
+//!   the `open_*_service` functions, and the typed ports built on them: [`RunSpecPublisher`] /
+//!   [`RunSpecSubscriber`], [`WeightsPublisher`] / [`WeightsSubscriber`], [`RolloutPublisher`]
+//!   (zero-copy [`RolloutLoan`]) / [`RolloutSubscriber`] ([`Received`], [`ValidRollout`]),
+//!   [`ControlPublisher`] / [`ControlSubscriber`], and the wake-up events
+//!   ([`RolloutReadyListener`], [`WeightsReadyNotifier`], [`WeightsReadyListener`]).
+//! - [`validate`]: pure checks of a received rollout ([`validate_rollout`]) with one
+//!   [`Rejection`] per reason and [`RejectionCounts`].
+//! - [`error`]: the error type of every fallible call, [`ProtocolError`].
+//!
+//! Every process of a run opens the services through this crate, so the first process to
+//! create a service (whichever it is) creates it with the same settings as everybody else.
+
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod layout;
+pub mod run;
+pub mod services;
+pub mod shutdown;
+pub mod spec;
+pub mod validate;
+pub mod wire;
+
+pub use error::ProtocolError;
+pub use layout::{RolloutLayout, RolloutSections, RolloutSectionsMut};
+pub use run::{
+    claim_run, iceoryx_config, leftover_files, open_node, remove_run_files, run_root, shm_prefix,
+    unix_ms_now, validate_run_name, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
+};
+pub use services::{
+    ControlPublisher, ControlSubscriber, Received, RolloutLoan, RolloutPublisher,
+    RolloutReadyListener, RolloutSubscriber, RunSpecPublisher, RunSpecSubscriber, ValidRollout,
+    WeightsPublisher, WeightsReadyListener, WeightsReadyNotifier, WeightsSubscriber,
+};
+pub use spec::RunSpec;
+pub use validate::{validate_rollout, Rejection, RejectionCounts, ValidationContext};
+pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAND_STOP};
+
+/// Version of this wire protocol. Carried in every message; a process that receives another
+/// number refuses the message ([`ProtocolError::VersionMismatch`] or
+/// [`Rejection::WrongProtocolVersion`]). Bump it with every change to a wire type, a service
+/// name or a service setting.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Most actors one run may have. Sizes the per-service limits (publishers, subscribers,
+/// notifiers, listeners, nodes); [`RunSpec::num_actors`] must not exceed it.
+pub const MAX_ACTORS: u32 = 64;
+
+/// The node type every proxima process uses: inter-process iceoryx2 (`ipc::Service`).
+pub type Node = iceoryx2::node::Node<iceoryx2::service::ipc::Service>;

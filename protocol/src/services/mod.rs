@@ -1,0 +1,232 @@
+//! The run's iceoryx2 services: names, every setting, one `open_*_service` function per
+//! service (used by both sides, via the typed ports below), and the typed ports.
+//!
+//! iceoryx2 fixes a service's settings when the first process creates it; later opens only
+//! check the settings they name. Every process therefore opens each service through the one
+//! function here, with `open_or_create`, so any process may start first.
+//!
+//! | service | pattern | payload | who writes → who reads |
+//! |---|---|---|---|
+//! | [`names::RUN_SPEC`] | pub-sub, history 1 | `[u8]` (bincode [`RunSpec`](crate::RunSpec)) | learner → actors, launch |
+//! | [`names::WEIGHTS`] | pub-sub, history 1 | `[f32]` + [`WeightsHeader`] | learner → actors |
+//! | [`names::ROLLOUTS`] | pub-sub, no history, no overflow | `[f32]` + [`RolloutHeader`] | actors → learner |
+//! | [`names::CONTROL`] | pub-sub, history 1 | [`ControlMessage`] | learner, launch → actors |
+//! | [`names::ROLLOUT_READY`] | event | — | actors (after each rollout) → learner |
+//! | [`names::WEIGHTS_READY`] | event | — | learner (after weights or stop) → actors |
+
+mod control;
+mod events;
+mod rollouts;
+mod run_spec;
+mod weights;
+
+pub use control::{ControlPublisher, ControlSubscriber};
+pub use events::{RolloutReadyListener, WeightsReadyListener, WeightsReadyNotifier};
+pub use rollouts::{Received, RolloutLoan, RolloutPublisher, RolloutSubscriber, ValidRollout};
+pub use run_spec::{RunSpecPublisher, RunSpecSubscriber};
+pub use weights::{WeightsPublisher, WeightsSubscriber};
+
+use iceoryx2::prelude::{ipc, ServiceName};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::error::ProtocolError;
+use crate::wire::{ControlMessage, RolloutHeader, WeightsHeader};
+use crate::Node;
+
+/// Service names (inside the run's isolated iceoryx2 domain, see [`crate::run`]).
+pub mod names {
+    /// Run spec (pub-sub).
+    pub const RUN_SPEC: &str = "proxima/run_spec";
+    /// Weights broadcast (pub-sub).
+    pub const WEIGHTS: &str = "proxima/weights";
+    /// Rollouts (pub-sub).
+    pub const ROLLOUTS: &str = "proxima/rollouts";
+    /// Control messages (pub-sub).
+    pub const CONTROL: &str = "proxima/control";
+    /// "A rollout was sent" (event).
+    pub const ROLLOUT_READY: &str = "proxima/rollout_ready";
+    /// "New weights, or a stop, were sent" (event).
+    pub const WEIGHTS_READY: &str = "proxima/weights_ready";
+}
+
+/// Every service setting. Shared-memory cost of a pub-sub publisher: its data segment holds
+/// `max_subscribers * (buffer + borrowed) + history + max_loaned` chunks of the largest sample.
+pub mod settings {
+    use crate::MAX_ACTORS;
+
+    /// Room for processes other than the learner and actors (launch, monitoring or
+    /// fault-injection tools, a restarted process before dead-node clean-up).
+    pub const EXTRA_PARTICIPANTS: usize = 8;
+    /// `max_nodes` of every service: all actors, the learner, launch and tools.
+    pub const MAX_NODES: usize = MAX_ACTORS as usize + EXTRA_PARTICIPANTS;
+    /// Readers of a broadcast service (run spec, weights, control): every actor, plus tools.
+    pub const BROADCAST_MAX_SUBSCRIBERS: usize = MAX_ACTORS as usize + EXTRA_PARTICIPANTS;
+
+    /// Run spec: publishers (learner, a restarted learner before clean-up).
+    pub const RUN_SPEC_MAX_PUBLISHERS: usize = 2;
+    /// Run spec: the most bytes of an encoded spec (slice length).
+    pub const RUN_SPEC_MAX_BYTES: usize = crate::spec::MAX_RUN_SPEC_BYTES;
+
+    /// Weights: publishers (learner, a restarted learner before clean-up).
+    pub const WEIGHTS_MAX_PUBLISHERS: usize = 2;
+    /// Weights: samples a subscriber may hold at once (per publisher).
+    pub const WEIGHTS_MAX_BORROWED: usize = 1;
+
+    /// Rollouts: publishers (every actor, a restarted actor, a fault-injection tool).
+    pub const ROLLOUT_MAX_PUBLISHERS: usize = MAX_ACTORS as usize + 2;
+    /// Rollouts: subscribers (the learner, one tool).
+    pub const ROLLOUT_MAX_SUBSCRIBERS: usize = 2;
+    /// Rollouts: queued samples per actor → subscriber connection. Safe overflow is off, so a
+    /// full queue makes the actor's send drop the rollout for that subscriber (it never blocks
+    /// by default; see [`crate::RolloutPublisher::with_send_timeout`]).
+    pub const ROLLOUT_BUFFER: usize = 8;
+    /// Rollouts: [`crate::ValidRollout`]s the learner may hold at once **per actor**.
+    pub const ROLLOUT_MAX_BORROWED: usize = 4;
+
+    /// Control: publishers (learner, launch, a restarted learner, a tool).
+    pub const CONTROL_MAX_PUBLISHERS: usize = 4;
+
+    /// rollout_ready: notifiers (one per rollout publisher).
+    pub const ROLLOUT_READY_MAX_NOTIFIERS: usize = ROLLOUT_MAX_PUBLISHERS;
+    /// rollout_ready: listeners (learner, tools).
+    pub const ROLLOUT_READY_MAX_LISTENERS: usize = 4;
+    /// weights_ready: notifiers (learner's weights and control publishers, launch, tools).
+    pub const WEIGHTS_READY_MAX_NOTIFIERS: usize = 8;
+    /// weights_ready: listeners (every actor, tools).
+    pub const WEIGHTS_READY_MAX_LISTENERS: usize = MAX_ACTORS as usize + EXTRA_PARTICIPANTS;
+}
+
+/// The run-spec service's port factory.
+pub type RunSpecService = publish_subscribe::PortFactory<ipc::Service, [u8], ()>;
+/// The weights service's port factory.
+pub type WeightsService = publish_subscribe::PortFactory<ipc::Service, [f32], WeightsHeader>;
+/// The rollouts service's port factory.
+pub type RolloutsService = publish_subscribe::PortFactory<ipc::Service, [f32], RolloutHeader>;
+/// The control service's port factory.
+pub type ControlService = publish_subscribe::PortFactory<ipc::Service, ControlMessage, ()>;
+/// An event service's port factory.
+pub type EventService = event::PortFactory<ipc::Service>;
+
+fn service_name(node: &Node, name: &'static str) -> Result<ServiceName, ProtocolError> {
+    ServiceName::new(name).map_err(|e| ProtocolError::ServiceOpen {
+        run: crate::run::run_name_of(node),
+        service: name,
+        detail: format!("invalid service name: {e:?}"),
+    })
+}
+
+fn open_err(node: &Node, service: &'static str, e: impl std::fmt::Debug) -> ProtocolError {
+    ProtocolError::ServiceOpen {
+        run: crate::run::run_name_of(node),
+        service,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Opens (or creates) the run-spec service: `[u8]`, history 1, buffer 1, borrowed 1, safe
+/// overflow on.
+pub fn open_run_spec_service(node: &Node) -> Result<RunSpecService, ProtocolError> {
+    let name = names::RUN_SPEC;
+    node.service_builder(&service_name(node, name)?)
+        .publish_subscribe::<[u8]>()
+        .max_publishers(settings::RUN_SPEC_MAX_PUBLISHERS)
+        .max_subscribers(settings::BROADCAST_MAX_SUBSCRIBERS)
+        .max_nodes(settings::MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the weights service: `[f32]` with [`WeightsHeader`], history 1, buffer 1,
+/// borrowed 1, safe overflow on, 2 publishers.
+pub fn open_weights_service(node: &Node) -> Result<WeightsService, ProtocolError> {
+    let name = names::WEIGHTS;
+    node.service_builder(&service_name(node, name)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<WeightsHeader>()
+        .max_publishers(settings::WEIGHTS_MAX_PUBLISHERS)
+        .max_subscribers(settings::BROADCAST_MAX_SUBSCRIBERS)
+        .max_nodes(settings::MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(settings::WEIGHTS_MAX_BORROWED)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the rollouts service: `[f32]` with [`RolloutHeader`], no history, buffer
+/// [`settings::ROLLOUT_BUFFER`], borrowed [`settings::ROLLOUT_MAX_BORROWED`], safe overflow off.
+pub fn open_rollouts_service(node: &Node) -> Result<RolloutsService, ProtocolError> {
+    let name = names::ROLLOUTS;
+    node.service_builder(&service_name(node, name)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<RolloutHeader>()
+        .max_publishers(settings::ROLLOUT_MAX_PUBLISHERS)
+        .max_subscribers(settings::ROLLOUT_MAX_SUBSCRIBERS)
+        .max_nodes(settings::MAX_NODES)
+        .history_size(0)
+        .subscriber_max_buffer_size(settings::ROLLOUT_BUFFER)
+        .subscriber_max_borrowed_samples(settings::ROLLOUT_MAX_BORROWED)
+        .enable_safe_overflow(false)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the control service: [`ControlMessage`], history 1, buffer 1, borrowed 1,
+/// safe overflow on.
+pub fn open_control_service(node: &Node) -> Result<ControlService, ProtocolError> {
+    let name = names::CONTROL;
+    node.service_builder(&service_name(node, name)?)
+        .publish_subscribe::<ControlMessage>()
+        .max_publishers(settings::CONTROL_MAX_PUBLISHERS)
+        .max_subscribers(settings::BROADCAST_MAX_SUBSCRIBERS)
+        .max_nodes(settings::MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the rollout_ready event service.
+pub fn open_rollout_ready_service(node: &Node) -> Result<EventService, ProtocolError> {
+    let name = names::ROLLOUT_READY;
+    node.service_builder(&service_name(node, name)?)
+        .event()
+        .max_notifiers(settings::ROLLOUT_READY_MAX_NOTIFIERS)
+        .max_listeners(settings::ROLLOUT_READY_MAX_LISTENERS)
+        .max_nodes(settings::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the weights_ready event service.
+pub fn open_weights_ready_service(node: &Node) -> Result<EventService, ProtocolError> {
+    let name = names::WEIGHTS_READY;
+    node.service_builder(&service_name(node, name)?)
+        .event()
+        .max_notifiers(settings::WEIGHTS_READY_MAX_NOTIFIERS)
+        .max_listeners(settings::WEIGHTS_READY_MAX_LISTENERS)
+        .max_nodes(settings::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+fn port_err(
+    node: &Node,
+    service: &'static str,
+    port: &'static str,
+    e: impl std::fmt::Debug,
+) -> ProtocolError {
+    ProtocolError::PortCreate {
+        run: crate::run::run_name_of(node),
+        service,
+        port,
+        detail: format!("{e:?}"),
+    }
+}

@@ -1,0 +1,541 @@
+//! Validation of received rollouts: pure functions, no iceoryx2.
+//!
+//! [`validate_rollout`] checks a header and payload against what the learner expects
+//! ([`ValidationContext`]) and returns the first problem as a [`Rejection`]. It never panics,
+//! whatever the input (fuzzed in the tests). Rollouts acted by a too-old policy version are not
+//! rejected here: the learner drops those with its `max_policy_lag` and counts them apart.
+
+use std::fmt;
+
+use crate::layout::RolloutLayout;
+use crate::wire::RolloutHeader;
+use crate::PROTOCOL_VERSION;
+
+/// Largest log-probability accepted: log π ≤ 0 mathematically; this tolerance absorbs f32
+/// rounding of a log-softmax near probability 1.
+pub const LOG_PROB_TOLERANCE: f32 = 1e-5;
+
+/// Longest episode length accepted (2^24: f32 represents every integer up to it).
+pub const MAX_EPISODE_LENGTH: f32 = 16_777_216.0;
+
+/// What the learner expects of every rollout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ValidationContext {
+    /// The run's layout (from the [`RunSpec`](crate::RunSpec)).
+    pub layout: RolloutLayout,
+    /// Actions must be integers in `0..num_actions`.
+    pub num_actions: u32,
+    /// Actor ids must be `< num_actors`.
+    pub num_actors: u32,
+    /// The learner's newest policy version; a rollout claiming a later one is rejected.
+    pub current_policy_version: u64,
+    /// The learner's incarnation; rollouts for another learner are rejected.
+    pub learner_start_unix_ms: u64,
+}
+
+/// Why a rollout was rejected: one variant per reason, checked in declaration order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Rejection {
+    /// `protocol_version` differs from [`PROTOCOL_VERSION`].
+    WrongProtocolVersion,
+    /// `learner_start_unix_ms` is not the current learner's (stale actor of an earlier learner).
+    WrongLearnerIncarnation,
+    /// `actor_id >= num_actors`.
+    UnknownActor,
+    /// (`num_steps`, `num_envs`, `obs_dim`) differ from the run's layout.
+    WrongShape,
+    /// `num_episodes > T * E`.
+    NumEpisodesTooLarge,
+    /// The payload length is not `layout.payload_len()`.
+    WrongLength,
+    /// `policy_version` is newer than the learner's current version.
+    FuturePolicyVersion,
+    /// A NaN or infinity anywhere in the payload.
+    NonFinite,
+    /// An action is not an integer.
+    NonIntegerAction,
+    /// An action is outside `0..num_actions`.
+    ActionOutOfRange,
+    /// A terminated or truncated flag is neither 0.0 nor 1.0.
+    BadFlag,
+    /// A behavior log-probability is above [`LOG_PROB_TOLERANCE`].
+    PositiveLogProb,
+    /// A final observation is non-zero at a step where no episode ended.
+    FinalObservationWithoutEnd,
+    /// `num_episodes` differs from the number of steps flagged terminated or truncated.
+    EpisodeCountMismatch,
+    /// An episode length is not an integer in `1..=MAX_EPISODE_LENGTH`.
+    BadEpisodeLength,
+}
+
+impl Rejection {
+    /// Every variant, in declaration order (index = position in [`RejectionCounts`]).
+    pub const ALL: [Rejection; 15] = [
+        Rejection::WrongProtocolVersion,
+        Rejection::WrongLearnerIncarnation,
+        Rejection::UnknownActor,
+        Rejection::WrongShape,
+        Rejection::NumEpisodesTooLarge,
+        Rejection::WrongLength,
+        Rejection::FuturePolicyVersion,
+        Rejection::NonFinite,
+        Rejection::NonIntegerAction,
+        Rejection::ActionOutOfRange,
+        Rejection::BadFlag,
+        Rejection::PositiveLogProb,
+        Rejection::FinalObservationWithoutEnd,
+        Rejection::EpisodeCountMismatch,
+        Rejection::BadEpisodeLength,
+    ];
+
+    /// Stable snake_case name, for logs and metrics.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Rejection::WrongProtocolVersion => "wrong_protocol_version",
+            Rejection::WrongLearnerIncarnation => "wrong_learner_incarnation",
+            Rejection::UnknownActor => "unknown_actor",
+            Rejection::WrongShape => "wrong_shape",
+            Rejection::NumEpisodesTooLarge => "num_episodes_too_large",
+            Rejection::WrongLength => "wrong_length",
+            Rejection::FuturePolicyVersion => "future_policy_version",
+            Rejection::NonFinite => "non_finite",
+            Rejection::NonIntegerAction => "non_integer_action",
+            Rejection::ActionOutOfRange => "action_out_of_range",
+            Rejection::BadFlag => "bad_flag",
+            Rejection::PositiveLogProb => "positive_log_prob",
+            Rejection::FinalObservationWithoutEnd => "final_observation_without_end",
+            Rejection::EpisodeCountMismatch => "episode_count_mismatch",
+            Rejection::BadEpisodeLength => "bad_episode_length",
+        }
+    }
+
+    fn index(&self) -> usize {
+        *self as usize
+    }
+}
+
+impl fmt::Display for Rejection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Counts of rejected rollouts per reason.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RejectionCounts {
+    counts: [u64; Rejection::ALL.len()],
+    total: u64,
+}
+
+impl RejectionCounts {
+    /// All zero.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Counts one rejection.
+    pub fn record(&mut self, r: Rejection) {
+        self.counts[r.index()] += 1;
+        self.total += 1;
+    }
+
+    /// Rejections for one reason.
+    pub fn get(&self, r: Rejection) -> u64 {
+        self.counts[r.index()]
+    }
+
+    /// All rejections.
+    pub fn total(&self) -> u64 {
+        self.total
+    }
+
+    /// `(reason, count)` for every reason with a non-zero count, in declaration order.
+    pub fn iter(&self) -> impl Iterator<Item = (Rejection, u64)> + '_ {
+        Rejection::ALL
+            .iter()
+            .map(|r| (*r, self.get(*r)))
+            .filter(|(_, n)| *n > 0)
+    }
+}
+
+impl fmt::Display for RejectionCounts {
+    /// `total=3 (non_finite=2, unknown_actor=1)`, or `total=0`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "total={}", self.total)?;
+        let mut first = true;
+        for (r, n) in self.iter() {
+            f.write_str(if first { " (" } else { ", " })?;
+            write!(f, "{}={n}", r.as_str())?;
+            first = false;
+        }
+        if !first {
+            f.write_str(")")?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks a received rollout; `Ok(())` means every section may be used as is.
+///
+/// Checks, in this order: protocol version, learner incarnation, actor id, shape, episode
+/// count bound, payload length, policy version not in the future, all values finite, actions
+/// integer and in range, flags 0/1, log-probs ≤ [`LOG_PROB_TOLERANCE`], final observations
+/// zero where no episode ended, `num_episodes` equal to the number of ended steps, episode
+/// lengths integer in `1..=MAX_EPISODE_LENGTH`.
+pub fn validate_rollout(
+    header: &RolloutHeader,
+    payload: &[f32],
+    ctx: &ValidationContext,
+) -> Result<(), Rejection> {
+    let layout = &ctx.layout;
+    if header.protocol_version != PROTOCOL_VERSION {
+        return Err(Rejection::WrongProtocolVersion);
+    }
+    if header.learner_start_unix_ms != ctx.learner_start_unix_ms {
+        return Err(Rejection::WrongLearnerIncarnation);
+    }
+    if header.actor_id >= ctx.num_actors {
+        return Err(Rejection::UnknownActor);
+    }
+    if (header.num_steps, header.num_envs, header.obs_dim)
+        != (layout.num_steps(), layout.num_envs(), layout.obs_dim())
+    {
+        return Err(Rejection::WrongShape);
+    }
+    if header.num_episodes > layout.max_episodes() {
+        return Err(Rejection::NumEpisodesTooLarge);
+    }
+    // Some(..) unless the length is wrong (num_episodes was bounded just above).
+    let Some(s) = layout.split(payload, header.num_episodes) else {
+        return Err(Rejection::WrongLength);
+    };
+    if header.policy_version > ctx.current_policy_version {
+        return Err(Rejection::FuturePolicyVersion);
+    }
+    if !payload.iter().all(|v| v.is_finite()) {
+        return Err(Rejection::NonFinite);
+    }
+    if s.actions.iter().any(|a| a.fract() != 0.0) {
+        return Err(Rejection::NonIntegerAction);
+    }
+    let num_actions = ctx.num_actions as f32;
+    if s.actions.iter().any(|a| *a < 0.0 || *a >= num_actions) {
+        return Err(Rejection::ActionOutOfRange);
+    }
+    let is_flag = |v: &f32| *v == 0.0 || *v == 1.0;
+    if !s.terminated.iter().all(is_flag) || !s.truncated.iter().all(is_flag) {
+        return Err(Rejection::BadFlag);
+    }
+    if s.behavior_log_probs
+        .iter()
+        .any(|lp| *lp > LOG_PROB_TOLERANCE)
+    {
+        return Err(Rejection::PositiveLogProb);
+    }
+    let obs_dim = layout.obs_dim() as usize;
+    let mut ended: u64 = 0;
+    for ((term, trunc), final_obs) in s
+        .terminated
+        .iter()
+        .zip(s.truncated)
+        .zip(s.final_observations.chunks_exact(obs_dim))
+    {
+        if *term == 1.0 || *trunc == 1.0 {
+            ended += 1;
+        } else if final_obs.iter().any(|v| *v != 0.0) {
+            return Err(Rejection::FinalObservationWithoutEnd);
+        }
+    }
+    if ended != u64::from(header.num_episodes) {
+        return Err(Rejection::EpisodeCountMismatch);
+    }
+    if s.episode_lengths
+        .iter()
+        .any(|n| n.fract() != 0.0 || *n < 1.0 || *n > MAX_EPISODE_LENGTH)
+    {
+        return Err(Rejection::BadEpisodeLength);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: u32 = 4;
+    const E: u32 = 3;
+    const D: u32 = 2;
+
+    fn ctx() -> ValidationContext {
+        ValidationContext {
+            layout: RolloutLayout::new(T, E, D).unwrap(),
+            num_actions: 2,
+            num_actors: 2,
+            current_policy_version: 10,
+            learner_start_unix_ms: 777,
+        }
+    }
+
+    /// A valid rollout with one finished episode (env 1 terminated at step 2).
+    fn good() -> (RolloutHeader, Vec<f32>) {
+        let c = ctx();
+        let header = RolloutHeader {
+            protocol_version: PROTOCOL_VERSION,
+            actor_id: 1,
+            seq: 5,
+            policy_version: 9,
+            num_steps: T,
+            num_envs: E,
+            obs_dim: D,
+            num_episodes: 1,
+            learner_start_unix_ms: 777,
+        };
+        let mut payload = vec![0.0; c.layout.payload_len()];
+        let s = c.layout.split_mut(&mut payload, 1).unwrap();
+        for (i, o) in s.observations.iter_mut().enumerate() {
+            *o = i as f32 * 0.1 - 1.0;
+        }
+        for (i, a) in s.actions.iter_mut().enumerate() {
+            *a = (i % 2) as f32;
+        }
+        s.behavior_log_probs.fill(-0.69);
+        s.behavior_values.fill(3.5);
+        s.rewards.fill(1.0);
+        let ended = 2 * E as usize + 1;
+        s.terminated[ended] = 1.0;
+        s.final_observations[ended * D as usize] = 0.25;
+        s.episode_returns[0] = 12.0;
+        s.episode_lengths[0] = 12.0;
+        (header, payload)
+    }
+
+    fn check(
+        f: impl FnOnce(&mut RolloutHeader, &mut Vec<f32>, &RolloutLayout),
+    ) -> Result<(), Rejection> {
+        let (mut h, mut p) = good();
+        f(&mut h, &mut p, &ctx().layout);
+        validate_rollout(&h, &p, &ctx())
+    }
+
+    #[test]
+    fn good_rollout_passes() {
+        assert_eq!(check(|_, _, _| {}), Ok(()));
+        // Log-prob of exactly 0 and slightly above within tolerance pass; old versions pass.
+        assert_eq!(
+            check(|h, p, l| {
+                p[l.behavior_log_probs().start] = 5e-6;
+                h.policy_version = 0;
+            }),
+            Ok(())
+        );
+        // Terminated and truncated at the same step is still one episode.
+        assert_eq!(
+            check(|_, p, l| p[l.truncated().start + 2 * E as usize + 1] = 1.0),
+            Ok(())
+        );
+    }
+
+    #[test]
+    fn each_bad_input_has_its_reason() {
+        use Rejection::*;
+        let te = (T * E) as usize;
+        assert_eq!(
+            check(|h, _, _| h.protocol_version += 1),
+            Err(WrongProtocolVersion)
+        );
+        assert_eq!(
+            check(|h, _, _| h.learner_start_unix_ms = 1),
+            Err(WrongLearnerIncarnation)
+        );
+        assert_eq!(check(|h, _, _| h.actor_id = 2), Err(UnknownActor));
+        assert_eq!(check(|h, _, _| h.obs_dim = 3), Err(WrongShape));
+        assert_eq!(check(|h, _, _| h.num_steps = 5), Err(WrongShape));
+        assert_eq!(
+            check(|h, _, _| h.num_episodes = T * E + 1),
+            Err(NumEpisodesTooLarge)
+        );
+        assert_eq!(
+            check(|h, _, _| h.num_episodes = u32::MAX),
+            Err(NumEpisodesTooLarge)
+        );
+        assert_eq!(
+            check(|_, p, _| {
+                p.pop();
+            }),
+            Err(WrongLength)
+        );
+        assert_eq!(check(|_, p, _| p.push(0.0)), Err(WrongLength));
+        assert_eq!(
+            check(|h, _, _| h.num_episodes = 2),
+            Err(EpisodeCountMismatch)
+        );
+        assert_eq!(
+            check(|h, _, _| h.num_episodes = 0),
+            Err(EpisodeCountMismatch)
+        );
+        assert_eq!(
+            check(|h, _, _| h.policy_version = 11),
+            Err(FuturePolicyVersion)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.rewards().start + 3] = f32::NAN),
+            Err(NonFinite)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.observations().end - 1] = f32::INFINITY),
+            Err(NonFinite)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.episode_lengths().start] = f32::NEG_INFINITY),
+            Err(NonFinite)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.actions().start] = 0.5),
+            Err(NonIntegerAction)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.actions().start + te - 1] = 2.0),
+            Err(ActionOutOfRange)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.actions().start] = -1.0),
+            Err(ActionOutOfRange)
+        );
+        assert_eq!(check(|_, p, l| p[l.terminated().start] = 0.5), Err(BadFlag));
+        assert_eq!(check(|_, p, l| p[l.truncated().start] = -1.0), Err(BadFlag));
+        assert_eq!(
+            check(|_, p, l| p[l.behavior_log_probs().start] = 0.01),
+            Err(PositiveLogProb)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.final_observations().start] = 1.0),
+            Err(FinalObservationWithoutEnd)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.terminated().start] = 1.0),
+            Err(EpisodeCountMismatch)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.terminated().start + 2 * E as usize + 1] = 0.0),
+            // That step's final observation is now "without end".
+            Err(FinalObservationWithoutEnd)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.episode_lengths().start] = 0.0),
+            Err(BadEpisodeLength)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.episode_lengths().start] = 2.5),
+            Err(BadEpisodeLength)
+        );
+        assert_eq!(
+            check(|_, p, l| p[l.episode_lengths().start] = 1e9),
+            Err(BadEpisodeLength)
+        );
+    }
+
+    #[test]
+    fn counts_and_names() {
+        let mut c = RejectionCounts::new();
+        assert_eq!(c.to_string(), "total=0");
+        c.record(Rejection::NonFinite);
+        c.record(Rejection::UnknownActor);
+        c.record(Rejection::NonFinite);
+        assert_eq!(c.get(Rejection::NonFinite), 2);
+        assert_eq!(c.total(), 3);
+        assert_eq!(c.to_string(), "total=3 (unknown_actor=1, non_finite=2)");
+        let mut names: Vec<&str> = Rejection::ALL.iter().map(|r| r.as_str()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), Rejection::ALL.len());
+        for (i, r) in Rejection::ALL.iter().enumerate() {
+            assert_eq!(r.index(), i);
+        }
+    }
+
+    struct XorShift(u64);
+    impl XorShift {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn one_in(&mut self, n: u64) -> bool {
+            self.next() % n < 1
+        }
+        fn u32_near(&mut self, typical: u32) -> u32 {
+            match self.next() % 4 {
+                0 => self.next() as u32,
+                1 => typical,
+                _ => (self.next() % (2 * typical as u64 + 2)) as u32,
+            }
+        }
+        fn f32(&mut self) -> f32 {
+            match self.next() % 8 {
+                0 => f32::from_bits(self.next() as u32), // any bit pattern, NaNs included
+                1 => 0.0,
+                2 => 1.0,
+                3 => -((self.next() % 1000) as f32) / 100.0,
+                _ => (self.next() % 4) as f32,
+            }
+        }
+    }
+
+    #[test]
+    fn never_panics_on_random_input() {
+        let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
+        let layouts = [
+            RolloutLayout::new(1, 1, 1).unwrap(),
+            RolloutLayout::new(T, E, D).unwrap(),
+            RolloutLayout::new(7, 2, 5).unwrap(),
+        ];
+        let mut seen = std::collections::HashSet::new();
+        for i in 0..20_000 {
+            let layout = layouts[i % layouts.len()];
+            let ctx = ValidationContext {
+                layout,
+                num_actions: rng.u32_near(3),
+                num_actors: rng.u32_near(2),
+                current_policy_version: rng.next() % 8,
+                learner_start_unix_ms: rng.next() % 3,
+            };
+            let header = RolloutHeader {
+                protocol_version: if rng.one_in(8) {
+                    rng.next() as u32
+                } else {
+                    PROTOCOL_VERSION
+                },
+                actor_id: rng.u32_near(1),
+                seq: rng.next(),
+                policy_version: rng.next() % 9,
+                num_steps: if rng.one_in(4) {
+                    rng.u32_near(layout.num_steps())
+                } else {
+                    layout.num_steps()
+                },
+                num_envs: if rng.one_in(4) {
+                    rng.u32_near(layout.num_envs())
+                } else {
+                    layout.num_envs()
+                },
+                obs_dim: if rng.one_in(4) {
+                    rng.u32_near(layout.obs_dim())
+                } else {
+                    layout.obs_dim()
+                },
+                num_episodes: rng.u32_near(2),
+                learner_start_unix_ms: ctx.learner_start_unix_ms ^ u64::from(rng.one_in(6)),
+            };
+            let len = match rng.next() % 4 {
+                0 => (rng.next() % 300) as usize,
+                _ => layout.payload_len(),
+            };
+            let payload: Vec<f32> = (0..len).map(|_| rng.f32()).collect();
+            let result = validate_rollout(&header, &payload, &ctx);
+            seen.insert(result);
+        }
+        // The generator reaches many distinct outcomes, so the fuzzing is not vacuous.
+        assert!(seen.len() >= 8, "only {} outcomes: {seen:?}", seen.len());
+    }
+}

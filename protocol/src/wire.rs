@@ -1,0 +1,129 @@
+//! Fixed-layout types that travel in shared memory: the user headers of the weights and
+//! rollout services and the control message.
+//!
+//! All are `#[repr(C)]` with explicit padding fields (no implicit padding bytes) and a pinned
+//! iceoryx2 type name carrying the protocol version, so a process built from another protocol
+//! version fails at service open (`IncompatibleTypes`) instead of misreading memory.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// User header of one weights sample; the payload is `[f32; num_params]` in the policy's
+/// fixed parameter order.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("proxima::WeightsHeader/v1")]
+#[repr(C)]
+pub struct WeightsHeader {
+    /// [`crate::PROTOCOL_VERSION`] of the learner.
+    pub protocol_version: u32,
+    /// Always 0 (explicit padding).
+    pub _reserved: u32,
+    /// Policy version of these weights (0 = initial weights; +1 per update).
+    pub version: u64,
+    /// Number of f32 parameters in the payload.
+    pub num_params: u64,
+    /// The publishing learner's start time, ms since the Unix epoch (learner incarnation).
+    pub learner_start_unix_ms: u64,
+}
+
+/// User header of one rollout sample; the payload layout is
+/// [`RolloutLayout`](crate::RolloutLayout) for (`num_steps`, `num_envs`, `obs_dim`) with
+/// `num_episodes` finished episodes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("proxima::RolloutHeader/v1")]
+#[repr(C)]
+pub struct RolloutHeader {
+    /// [`crate::PROTOCOL_VERSION`] of the actor.
+    pub protocol_version: u32,
+    /// Publishing actor, `0..RunSpec::num_actors`.
+    pub actor_id: u32,
+    /// Per-actor sequence number, +1 per rollout published (starts at 0).
+    pub seq: u64,
+    /// Policy version of the weights that acted in this rollout.
+    pub policy_version: u64,
+    /// T: steps per env.
+    pub num_steps: u32,
+    /// E: envs.
+    pub num_envs: u32,
+    /// Observation vector length.
+    pub obs_dim: u32,
+    /// Episodes that finished in this rollout (length of the two episode sections).
+    pub num_episodes: u32,
+    /// `learner_start_unix_ms` of the run spec the actor follows (learner incarnation).
+    pub learner_start_unix_ms: u64,
+}
+
+/// [`ControlMessage::command`]: stop the run; actors exit cleanly.
+pub const COMMAND_STOP: u32 = 1;
+
+/// Values of [`ControlMessage::reason`]. Informational: every reason means "stop".
+pub mod stop_reason {
+    /// No reason given.
+    pub const UNSPECIFIED: u32 = 0;
+    /// The policy solved the environment.
+    pub const SOLVED: u32 = 1;
+    /// The step or iteration budget is spent.
+    pub const BUDGET_SPENT: u32 = 2;
+    /// Ctrl-C / SIGTERM.
+    pub const INTERRUPTED: u32 = 3;
+    /// A fatal error in the learner or launcher.
+    pub const FATAL_ERROR: u32 = 4;
+
+    /// Human-readable name of a reason code.
+    pub fn name(reason: u32) -> &'static str {
+        match reason {
+            UNSPECIFIED => "unspecified",
+            SOLVED => "solved",
+            BUDGET_SPENT => "budget_spent",
+            INTERRUPTED => "interrupted",
+            FATAL_ERROR => "fatal_error",
+            _ => "unknown",
+        }
+    }
+}
+
+/// A control message (fixed size, 24 bytes).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("proxima::ControlMessage/v1")]
+#[repr(C)]
+pub struct ControlMessage {
+    /// [`crate::PROTOCOL_VERSION`] of the sender.
+    pub protocol_version: u32,
+    /// [`COMMAND_STOP`]; other values are ignored by receivers of this version.
+    pub command: u32,
+    /// The sending learner's start time; 0 when sent by the launcher or a tool, meaning "stop,
+    /// whichever learner incarnation you follow".
+    pub learner_start_unix_ms: u64,
+    /// One of [`stop_reason`].
+    pub reason: u32,
+    /// Always 0 (explicit padding).
+    pub _reserved: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{align_of, size_of};
+
+    #[test]
+    fn sizes_have_no_implicit_padding() {
+        assert_eq!(size_of::<WeightsHeader>(), 32);
+        assert_eq!(size_of::<RolloutHeader>(), 48);
+        assert_eq!(size_of::<ControlMessage>(), 24);
+        assert_eq!(align_of::<RolloutHeader>(), 8);
+    }
+
+    #[test]
+    fn type_names_are_pinned() {
+        use iceoryx2::prelude::ZeroCopySend;
+        assert_eq!(
+            unsafe { <RolloutHeader as ZeroCopySend>::type_name() },
+            "proxima::RolloutHeader/v1"
+        );
+        assert_eq!(
+            unsafe { <WeightsHeader as ZeroCopySend>::type_name() },
+            "proxima::WeightsHeader/v1"
+        );
+        assert_eq!(stop_reason::name(stop_reason::SOLVED), "solved");
+        assert_eq!(stop_reason::name(99), "unknown");
+    }
+}
