@@ -9,6 +9,7 @@
 //! - [`actor_seed`]: how actor i derives its seed from the run's seed.
 
 pub mod collect;
+pub mod run;
 
 use proxima_protocol::{ProtocolError, RolloutLayout, RolloutSections, RolloutSectionsMut};
 
@@ -33,7 +34,7 @@ impl OwnedRollout {
         let layout = RolloutLayout::new(num_steps, num_envs, obs_dim)?;
         Ok(Self {
             layout,
-            payload: vec![0.0; layout.len(0)],
+            payload: vec![0.0; layout.payload_len()],
         })
     }
 

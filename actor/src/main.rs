@@ -1,1 +1,54 @@
-fn main() {}
+use clap::Parser;
+use proxima_actor::run::{run_actor, ActorExit, ActorOptions, SpecMismatch};
+use std::time::Duration;
+
+/// An actor process of a proxima run: steps environments with the newest policy it has and
+/// publishes rollouts to the run's learner over shared memory. Start it with the same --run
+/// as the learner, before or after it.
+#[derive(Parser)]
+#[command(name = "actor", version)]
+struct Args {
+    /// Run name (the learner's --run)
+    #[arg(long)]
+    run: String,
+    /// This actor's id, 0..N-1 where N is the learner's --actors
+    #[arg(long, default_value_t = 0)]
+    actor_id: u32,
+    /// Seconds to wait for a learner (or for new weights) before giving up
+    #[arg(long, default_value_t = 60.0)]
+    learner_timeout: f64,
+    /// libtorch threads (the machine's cores are shared by all processes of a run)
+    #[arg(long, default_value_t = 1)]
+    torch_threads: i32,
+    /// No progress messages
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn main() {
+    let args = Args::parse();
+    if !(args.learner_timeout > 0.0 && args.learner_timeout.is_finite()) {
+        eprintln!("actor: error: --learner-timeout must be a positive number of seconds");
+        std::process::exit(2);
+    }
+    tch::set_num_threads(args.torch_threads.max(1));
+    proxima_protocol::shutdown::install();
+    let opts = ActorOptions {
+        run: args.run,
+        actor_id: args.actor_id,
+        learner_timeout: Duration::from_secs_f64(args.learner_timeout),
+        quiet: args.quiet,
+    };
+    match run_actor(&opts) {
+        Ok(ActorExit::Stopped) | Ok(ActorExit::Interrupted) => {}
+        Err(e) => {
+            eprintln!("actor {}: error: {e:#}", opts.actor_id);
+            let code = if e.downcast_ref::<SpecMismatch>().is_some() {
+                2
+            } else {
+                1
+            };
+            std::process::exit(code);
+        }
+    }
+}

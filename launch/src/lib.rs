@@ -1,1 +1,338 @@
-//! placeholder
+//! `launch`: one command that trains. It checks the configuration, makes a run id and a
+//! run directory, starts the learner and N actors with the same isolated iceoryx2
+//! configuration, forwards Ctrl-C and SIGTERM, restarts crashed actors, reaps every child
+//! and removes the run's shared-memory files at the end.
+//!
+//! # Layout
+//! - [`LaunchArgs`]: the command line.
+//! - [`run`]: the supervisor loop; returns the process exit code.
+//! - `supervise` (private): one child process, its restarts and its signals.
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use proxima_learner::config::{AdvantageKind, PpoOverrides, Preset};
+use proxima_protocol::shutdown;
+use std::os::unix::process::CommandExt;
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// Exit codes shared by launch and learner.
+pub mod exit_code {
+    /// The run reached its goal.
+    pub const SOLVED: i32 = 0;
+    /// Something failed (the message says what).
+    pub const FAILED: i32 = 1;
+    /// Bad arguments or configuration; nothing was started.
+    pub const USAGE: i32 = 2;
+    /// The run stopped on a budget without reaching its goal.
+    pub const NOT_SOLVED: i32 = 3;
+    /// Stopped by Ctrl-C or SIGTERM.
+    pub const INTERRUPTED: i32 = 130;
+}
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "launch",
+    version,
+    about = "Train a PPO policy with one learner and N actor processes over iceoryx2 shared memory.",
+    long_about = "Train a PPO policy with one learner and N actor processes over iceoryx2 shared memory.\n\n\
+        With no flags it trains CartPole-v1 with the `fast` preset and 2 actors until solved \
+        (greedy mean >= 475 over 100 fresh episodes), writing metrics, checkpoints and \
+        summary.json into runs/<run>/. Exit code: 0 solved, 3 stopped on a budget unsolved, \
+        130 interrupted, 2 bad arguments, 1 failure."
+)]
+pub struct LaunchArgs {
+    /// Number of actor processes
+    #[arg(long, default_value_t = 2)]
+    pub actors: u32,
+    /// Run name: isolates this run's shared memory from every other run (1-40 of A-Z a-z 0-9 _ -; default: a fresh name)
+    #[arg(long)]
+    pub run: Option<String>,
+    /// Run directory for metrics, configuration, checkpoints and summary.json (default: runs/<run>)
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Starting point of every hyperparameter: fast (default) or seed (the tutorial's algorithm, in one process)
+    #[arg(long, default_value = "fast")]
+    pub preset: Preset,
+    /// TOML file of hyperparameters laid over the preset (flags override it)
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Restarts of one actor before launch gives up on the run
+    #[arg(long, default_value_t = 5)]
+    pub max_actor_restarts: u32,
+    /// Print only the final lines
+    #[arg(long)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub hyperparameters: PpoOverrides,
+}
+
+/// A fresh run name: `run-<unix seconds>-<pid>`.
+pub fn fresh_run_name() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    format!("run-{secs}-{}", std::process::id())
+}
+
+fn sibling_binary(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot find launch's own executable")?;
+    let path = exe
+        .parent()
+        .map(|d| d.join(name))
+        .unwrap_or_else(|| PathBuf::from(name));
+    if !path.exists() {
+        bail!("{} not found next to launch; build all binaries (cargo build --release --workspace --bins)", path.display());
+    }
+    Ok(path)
+}
+
+/// A child that dies with launch: if launch is killed, the kernel sends it SIGTERM.
+fn spawn(mut cmd: Command) -> Result<Child> {
+    // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    cmd.spawn()
+        .with_context(|| format!("cannot start {:?}", cmd.get_program()))
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill on a pid we own and have not reaped yet.
+    unsafe {
+        libc::kill(child.id() as i32, sig);
+    }
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("signal {s}"),
+        _ => "unknown status".into(),
+    }
+}
+
+struct ActorSlot {
+    id: u32,
+    child: Option<Child>,
+    restarts: u32,
+    restart_at: Option<Instant>,
+}
+
+/// Runs `launch` with `args`; returns the exit code.
+pub fn run(args: LaunchArgs) -> i32 {
+    match run_inner(args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("launch: error: {e:#}");
+            exit_code::FAILED
+        }
+    }
+}
+
+fn run_inner(args: LaunchArgs) -> Result<i32> {
+    // Everything that can be wrong with the arguments is found before any file or process exists.
+    let cfg = match proxima_learner::config::effective_config(
+        args.preset,
+        args.config.as_deref(),
+        &args.hyperparameters,
+    ) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("launch: error: {e:#}");
+            return Ok(exit_code::USAGE);
+        }
+    };
+    if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
+        eprintln!(
+            "launch: error: --actors must be in 1..={}, got {}",
+            proxima_protocol::MAX_ACTORS,
+            args.actors
+        );
+        return Ok(exit_code::USAGE);
+    }
+    let run = args.run.clone().unwrap_or_else(fresh_run_name);
+    if let Err(e) = proxima_protocol::validate_run_name(&run) {
+        eprintln!("launch: error: {e}");
+        return Ok(exit_code::USAGE);
+    }
+    let run_dir = args
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    if run_dir
+        .join(proxima_learner::summary::SUMMARY_FILE)
+        .exists()
+    {
+        eprintln!(
+            "launch: error: {} already holds a finished run; choose another --run-dir (or --run)",
+            run_dir.display()
+        );
+        return Ok(exit_code::USAGE);
+    }
+    let learner_bin = sibling_binary("learner")?;
+    let actor_bin = sibling_binary("actor")?;
+
+    shutdown::install();
+    proxima_protocol::claim_run(&run).with_context(|| format!("cannot start run '{run}'"))?;
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
+    let config_path = run_dir.join("config.toml");
+    std::fs::write(&config_path, cfg.to_toml())
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
+    let in_process = cfg.advantage == AdvantageKind::EpisodeReturns;
+    if !args.quiet {
+        if in_process {
+            println!("launch: run '{run}' in {} (the tutorial's one-episode updates run inside the learner; no actors)", run_dir.display());
+        } else {
+            println!(
+                "launch: run '{run}' in {}, {} actors, {} mode",
+                run_dir.display(),
+                args.actors,
+                if cfg.synchronous {
+                    "synchronous"
+                } else {
+                    "asynchronous"
+                }
+            );
+        }
+    }
+
+    let mut learner_cmd = Command::new(&learner_bin);
+    learner_cmd
+        .arg("--run")
+        .arg(&run)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .arg("--actors")
+        .arg(args.actors.to_string())
+        .arg("--config")
+        .arg(&config_path);
+    if in_process {
+        learner_cmd.arg("--in-process");
+    }
+    if args.quiet {
+        learner_cmd.arg("--quiet");
+    }
+    let mut learner = Some(spawn(learner_cmd)?);
+    let actor_cmd = |id: u32| {
+        let mut c = Command::new(&actor_bin);
+        c.arg("--run")
+            .arg(&run)
+            .arg("--actor-id")
+            .arg(id.to_string());
+        c
+    };
+    let mut actors: Vec<ActorSlot> = Vec::new();
+    if !in_process {
+        for id in 0..args.actors {
+            actors.push(ActorSlot {
+                id,
+                child: Some(spawn(actor_cmd(id))?),
+                restarts: 0,
+                restart_at: None,
+            });
+        }
+    }
+
+    let mut learner_status: Option<ExitStatus> = None;
+    let mut forwarded_at: Option<Instant> = None;
+    let mut learner_done_at: Option<Instant> = None;
+    let mut gave_up = false;
+    loop {
+        let now = Instant::now();
+        // Ctrl-C / SIGTERM: forward once; a second one (or 2 s without exiting) forces.
+        if shutdown::requested() && forwarded_at.is_none() {
+            forwarded_at = Some(now);
+            if let Some(l) = &learner {
+                signal(l, libc::SIGTERM);
+            }
+            for a in actors.iter().filter_map(|a| a.child.as_ref()) {
+                signal(a, libc::SIGTERM);
+            }
+        }
+        let force = shutdown::count() >= 2
+            || forwarded_at.is_some_and(|t| now.duration_since(t) > Duration::from_millis(1800))
+            || learner_done_at.is_some_and(|t| now.duration_since(t) > Duration::from_secs(3));
+        if force {
+            for c in learner
+                .iter()
+                .chain(actors.iter().filter_map(|a| a.child.as_ref()))
+            {
+                signal(c, libc::SIGKILL);
+            }
+        }
+        if let Some(l) = &mut learner {
+            if let Some(status) = l.try_wait().context("waiting for the learner")? {
+                learner_status = Some(status);
+                learner = None;
+                learner_done_at = Some(now);
+            }
+        }
+        for slot in actors.iter_mut() {
+            if let Some(c) = &mut slot.child {
+                if let Some(status) = c.try_wait().context("waiting for an actor")? {
+                    slot.child = None;
+                    let stopping = learner.is_none() || forwarded_at.is_some() || gave_up;
+                    if !status.success() && !stopping {
+                        if slot.restarts >= args.max_actor_restarts {
+                            eprintln!(
+                                "launch: actor {} failed {} times (last: {}); giving up on the run",
+                                slot.id,
+                                slot.restarts + 1,
+                                describe(status)
+                            );
+                            gave_up = true;
+                            if let Some(l) = &learner {
+                                signal(l, libc::SIGTERM);
+                            }
+                        } else {
+                            let backoff = Duration::from_millis(100u64 << slot.restarts.min(6));
+                            eprintln!(
+                                "launch: actor {} ended ({}); restarting in {:?}",
+                                slot.id,
+                                describe(status),
+                                backoff
+                            );
+                            slot.restarts += 1;
+                            slot.restart_at = Some(now + backoff);
+                        }
+                    }
+                }
+            } else if let Some(at) = slot.restart_at {
+                if now >= at && learner.is_some() && forwarded_at.is_none() && !gave_up {
+                    slot.child = Some(spawn(actor_cmd(slot.id))?);
+                    slot.restart_at = None;
+                }
+            }
+        }
+        if learner.is_none() && actors.iter().all(|a| a.child.is_none()) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let removed = proxima_protocol::remove_run_files(&run).unwrap_or(0);
+    let _ = removed;
+    let code = match learner_status.and_then(|s| s.code()) {
+        _ if gave_up => exit_code::FAILED,
+        Some(c) => c,
+        None if forwarded_at.is_some() => exit_code::INTERRUPTED,
+        None => {
+            eprintln!(
+                "launch: the learner ended by {}",
+                learner_status.map(describe).unwrap_or_default()
+            );
+            exit_code::FAILED
+        }
+    };
+    if !args.quiet {
+        println!("launch: results in {}", run_dir.display());
+    }
+    Ok(code)
+}

@@ -1,1 +1,6 @@
-fn main() {}
+use clap::Parser;
+
+fn main() {
+    let args = proxima_launch::LaunchArgs::parse();
+    std::process::exit(proxima_launch::run(args));
+}

@@ -1,5 +1,4 @@
 use proxima_learner::{local::train_in_process, PpoConfig, Preset};
-use std::sync::atomic::AtomicBool;
 fn main() {
     tch::set_num_threads(1);
     let args: Vec<String> = std::env::args().collect();
@@ -11,6 +10,6 @@ fn main() {
     let mut cfg = PpoConfig::preset(preset);
     cfg.seed = seed;
     let t = std::time::Instant::now();
-    let s = train_in_process(&cfg, None, &AtomicBool::new(false), false).unwrap();
+    let s = train_in_process(&cfg, None, &|| false, false).unwrap();
     println!("{:?} {:.2}s", s, t.elapsed().as_secs_f64());
 }

@@ -64,83 +64,153 @@ fn tensor(v: &[f32], device: tch::Device) -> Result<Tensor, PolicyError> {
     Ok(Tensor::f_from_slice(v)?.f_to_device(device)?)
 }
 
-/// Builds the batch from GAE rollouts. The values are recomputed by the critic being
-/// trained (dropout off), for every observation, the bootstrap rows and the final
-/// observations of truncated episodes, in one forward pass: under policy lag the baseline
-/// should be the current critic's, and the bootstrap values need the critic anyway (the
-/// same choice as IMPALA-style learners). `behavior_*` stay as the actors sent them.
+/// Accumulates GAE rollouts into the batch of one update, one rollout at a time, so a
+/// rollout in shared memory can be released as soon as it has been read.
+///
+/// The values are recomputed by the critic being trained (dropout off) for every
+/// observation, the bootstrap rows and the final observations of truncated episodes, in
+/// one forward pass per rollout: under policy lag the baseline should be the current
+/// critic's, and the bootstrap values need the critic anyway (the choice of IMPALA-style
+/// learners). `behavior_*` stay as the actors sent them.
+#[derive(Default)]
+pub struct BatchBuilder {
+    chunks: Vec<((u32, u64), Chunk)>,
+    rows: Vec<f32>,
+    logits: Vec<f32>,
+    values: Vec<f32>,
+}
+
+struct Chunk {
+    obs: Vec<f32>,
+    actions: Vec<i64>,
+    logp: Vec<f32>,
+    values: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+impl BatchBuilder {
+    /// Rollouts pushed so far.
+    pub fn segments(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Samples (steps) pushed so far.
+    pub fn len(&self) -> usize {
+        self.chunks.iter().map(|(_, c)| c.actions.len()).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.chunks.is_empty()
+    }
+
+    /// Reads one rollout: its values from `policy`'s critic, its GAE advantages and
+    /// returns. `key` (actor id, sequence number) orders the rollouts in the batch, so the
+    /// batch does not depend on the order they arrived in.
+    pub fn push(
+        &mut self,
+        policy: &Policy,
+        s: &Segment<'_>,
+        key: (u32, u64),
+        cfg: &PpoConfig,
+    ) -> Result<(), PolicyError> {
+        let d = s.obs_dim;
+        let (t_len, e) = (s.num_steps, s.num_envs);
+        self.rows.clear();
+        self.rows
+            .extend_from_slice(&s.observations[..(t_len + 1) * e * d]);
+        let mut truncated_at = Vec::new();
+        for i in 0..s.len() {
+            if s.truncated[i] > 0.5 && s.terminated[i] <= 0.5 {
+                self.rows
+                    .extend_from_slice(&s.final_observations[i * d..(i + 1) * d]);
+                truncated_at.push(i);
+            }
+        }
+        let n_rows = self.rows.len() / d;
+        self.values.resize(n_rows, 0.0);
+        self.logits.resize(n_rows * policy.arch().num_actions, 0.0);
+        policy.infer_host(
+            &self.rows,
+            n_rows,
+            false,
+            &mut self.logits,
+            &mut self.values,
+        )?;
+        let mut truncation_values = vec![0f32; s.len()];
+        for (k, &i) in truncated_at.iter().enumerate() {
+            truncation_values[i] = self.values[(t_len + 1) * e + k];
+        }
+        let values = self.values[..t_len * e].to_vec();
+        let input = GaeInput {
+            num_envs: e,
+            rewards: s.rewards,
+            values: &values,
+            bootstrap_values: &self.values[t_len * e..(t_len + 1) * e],
+            terminated: s.terminated,
+            truncated: s.truncated,
+            truncation_values: &truncation_values,
+        };
+        let mut advantages = vec![0f32; s.len()];
+        let mut returns = vec![0f32; s.len()];
+        advantage::gae(
+            &input,
+            cfg.discount_factor,
+            cfg.gae_lambda,
+            &mut advantages,
+            &mut returns,
+        );
+        self.chunks.push((
+            key,
+            Chunk {
+                obs: s.observations[..t_len * e * d].to_vec(),
+                actions: s.actions.iter().map(|&a| a as i64).collect(),
+                logp: s.behavior_log_probs.to_vec(),
+                values,
+                advantages,
+                returns,
+            },
+        ));
+        Ok(())
+    }
+
+    /// The batch of everything pushed, in key order; the builder is empty again afterwards.
+    pub fn finish(&mut self, obs_dim: usize, device: tch::Device) -> Result<Batch, PolicyError> {
+        self.chunks.sort_by_key(|(k, _)| *k);
+        let chunks = std::mem::take(&mut self.chunks);
+        let cat = |f: &dyn Fn(&Chunk) -> &[f32]| {
+            chunks
+                .iter()
+                .flat_map(|(_, c)| f(c).iter().copied())
+                .collect::<Vec<f32>>()
+        };
+        finish(
+            cat(&|c| &c.obs),
+            chunks
+                .iter()
+                .flat_map(|(_, c)| c.actions.iter().copied())
+                .collect(),
+            cat(&|c| &c.logp),
+            cat(&|c| &c.advantages),
+            cat(&|c| &c.returns),
+            cat(&|c| &c.values),
+            obs_dim,
+            device,
+        )
+    }
+}
+
+/// The batch of GAE rollouts given all at once (in-process training).
 pub fn build_gae_batch(
     policy: &Policy,
     segments: &[Segment<'_>],
     cfg: &PpoConfig,
 ) -> Result<Batch, PolicyError> {
-    let device = policy.device();
-    let d = policy.arch().obs_dim;
-    // Gather every row whose value is needed: all (T + 1) * E observation rows of each
-    // segment, then the final observations of truncated steps.
-    let mut rows: Vec<f32> = Vec::new();
-    let mut truncated_index: Vec<(usize, usize)> = Vec::new(); // (segment, step*env index)
-    for s in segments {
-        rows.extend_from_slice(s.observations);
-    }
-    let obs_rows: usize = rows.len() / d;
+    let mut b = BatchBuilder::default();
     for (k, s) in segments.iter().enumerate() {
-        for i in 0..s.len() {
-            if s.truncated[i] > 0.5 && s.terminated[i] <= 0.5 {
-                rows.extend_from_slice(&s.final_observations[i * d..(i + 1) * d]);
-                truncated_index.push((k, i));
-            }
-        }
+        b.push(policy, s, (0, k as u64), cfg)?;
     }
-    let total_rows = rows.len() / d;
-    let mut all_values = vec![0f32; total_rows];
-    let mut logits = vec![0f32; total_rows * policy.arch().num_actions];
-    policy.infer_host(&rows, total_rows, false, &mut logits, &mut all_values)?;
-
-    let n: usize = segments.iter().map(|s| s.len()).sum();
-    let mut obs = Vec::with_capacity(n * d);
-    let mut actions = Vec::with_capacity(n);
-    let mut logp = Vec::with_capacity(n);
-    let mut values = Vec::with_capacity(n);
-    let mut advantages = vec![0f32; n];
-    let mut returns = vec![0f32; n];
-    let mut row_base = 0;
-    let mut offset = 0;
-    let mut trunc_cursor = 0;
-    for (k, s) in segments.iter().enumerate() {
-        let (t_len, e) = (s.num_steps, s.num_envs);
-        let seg_values = &all_values[row_base..row_base + t_len * e];
-        let bootstrap = &all_values[row_base + t_len * e..row_base + (t_len + 1) * e];
-        let mut tv = vec![0f32; t_len * e];
-        while trunc_cursor < truncated_index.len() && truncated_index[trunc_cursor].0 == k {
-            let i = truncated_index[trunc_cursor].1;
-            tv[i] = all_values[obs_rows + trunc_cursor];
-            trunc_cursor += 1;
-        }
-        let input = GaeInput {
-            num_envs: e,
-            rewards: s.rewards,
-            values: seg_values,
-            bootstrap_values: bootstrap,
-            terminated: s.terminated,
-            truncated: s.truncated,
-            truncation_values: &tv,
-        };
-        advantage::gae(
-            &input,
-            cfg.discount_factor,
-            cfg.gae_lambda,
-            &mut advantages[offset..offset + s.len()],
-            &mut returns[offset..offset + s.len()],
-        );
-        obs.extend_from_slice(&s.observations[..t_len * e * d]);
-        actions.extend(s.actions.iter().map(|&a| a as i64));
-        logp.extend_from_slice(s.behavior_log_probs);
-        values.extend_from_slice(seg_values);
-        row_base += (t_len + 1) * e;
-        offset += s.len();
-    }
-    finish(obs, actions, logp, advantages, returns, values, d, device)
+    b.finish(policy.arch().obs_dim, policy.device())
 }
 
 /// Builds the batch of the tutorial's algorithm from one whole episode (`E = 1`, the

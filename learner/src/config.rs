@@ -446,6 +446,32 @@ impl PpoConfig {
     }
 }
 
+/// The effective configuration of a run: the preset, then the TOML file, then the flags;
+/// validated. The error is one line naming the problem.
+pub fn effective_config(
+    preset: Preset,
+    file: Option<&std::path::Path>,
+    flags: &PpoOverrides,
+) -> Result<PpoConfig, String> {
+    let mut cfg = PpoConfig::preset(preset);
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read config file {}: {e}", path.display()))?;
+        let o = PpoConfig::overrides_from_toml(&text).map_err(|e| {
+            format!(
+                "config file {}: {}",
+                path.display(),
+                e.trim().replace('\n', " ")
+            )
+        })?;
+        cfg.apply(&o);
+    }
+    cfg.apply(flags);
+    cfg.validate()
+        .map_err(|e| format!("invalid configuration: {e}"))?;
+    Ok(cfg)
+}
+
 /// Parses `cpu`, `cuda` or `cuda:N`.
 pub fn parse_device(s: &str) -> Result<tch::Device, String> {
     match s {

@@ -26,4 +26,5 @@ pub use config::{PpoConfig, PpoOverrides, Preset};
 pub mod checkpoint;
 pub mod local;
 pub mod run_log;
+pub mod service;
 pub mod summary;

@@ -16,7 +16,6 @@ use proxima_actor::collect::{Collector, OwnedEpisode};
 use proxima_actor::{actor_seed, OwnedRollout};
 use proxima_policy::Policy;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Seed of the `k`-th evaluation's first episode: far from every training seed, fresh each time.
 pub fn eval_seed(run_seed: u64, k: u64) -> u64 {
@@ -26,12 +25,12 @@ pub fn eval_seed(run_seed: u64, k: u64) -> u64 {
         .wrapping_add(k * 10_000)
 }
 
-/// Trains until solved, a budget is spent or `stop` is set. With `run_dir`, writes
+/// Trains until solved, a budget is spent or `stop()` says so (checked once per update). With `run_dir`, writes
 /// `metrics.csv`, `config.toml`, checkpoints and `summary.json` there.
 pub fn train_in_process(
     cfg: &PpoConfig,
     run_dir: Option<&Path>,
-    stop: &AtomicBool,
+    stop: &dyn Fn() -> bool,
     quiet: bool,
 ) -> Result<Summary> {
     cfg.validate().map_err(anyhow::Error::msg)?;
@@ -76,7 +75,7 @@ pub fn train_in_process(
                 .map(|_| OwnedRollout::new(t as u32, e as u32, obs_dim as u32))
                 .collect::<Result<_, _>>()?;
             loop {
-                if stop.load(Ordering::Relaxed) {
+                if stop() {
                     break StopReason::Interrupted;
                 }
                 for r in rollouts.iter_mut() {
@@ -121,7 +120,7 @@ pub fn train_in_process(
             )?;
             let mut episode = OwnedEpisode::default();
             loop {
-                if stop.load(Ordering::Relaxed) {
+                if stop() {
                     break StopReason::Interrupted;
                 }
                 collector.collect_episode(&updater.policy, &mut episode)?;

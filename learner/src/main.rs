@@ -1,1 +1,104 @@
-fn main() {}
+use clap::Parser;
+use proxima_learner::config::{PpoOverrides, Preset};
+use proxima_learner::run_log::StopReason;
+use proxima_learner::service::{run_learner, ServiceOptions};
+use std::path::PathBuf;
+
+/// The learner of a proxima run: publishes the run spec and weights over shared memory,
+/// trains PPO on the rollouts its actors send, evaluates, checkpoints, and stops the run
+/// when solved or a budget is spent. Exit code: 0 solved, 3 budget spent unsolved,
+/// 130 interrupted, 2 bad arguments, 1 failure.
+#[derive(Parser)]
+#[command(name = "learner", version)]
+struct Args {
+    /// Run name shared with the actors (1-40 of A-Z a-z 0-9 _ -)
+    #[arg(long)]
+    run: String,
+    /// Run directory for metrics, configuration, checkpoints and summary.json (default: runs/<run>)
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Number of actors that will join (actor ids 0..N-1)
+    #[arg(long, default_value_t = 1)]
+    actors: u32,
+    /// Starting point of every hyperparameter: fast or seed
+    #[arg(long, default_value = "fast")]
+    preset: Preset,
+    /// TOML file of hyperparameters laid over the preset (flags override it)
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Collect and train in this one process, without actors or shared memory
+    #[arg(long)]
+    in_process: bool,
+    /// libtorch threads of the update (the machine's cores are shared by all processes)
+    #[arg(long, default_value_t = 1)]
+    torch_threads: i32,
+    /// Print only the final lines
+    #[arg(long)]
+    quiet: bool,
+    #[command(flatten)]
+    hyperparameters: PpoOverrides,
+}
+
+fn main() {
+    let args = Args::parse();
+    let cfg = match proxima_learner::config::effective_config(
+        args.preset,
+        args.config.as_deref(),
+        &args.hyperparameters,
+    ) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("learner: error: {e}");
+            std::process::exit(2);
+        }
+    };
+    if let Err(e) = proxima_protocol::validate_run_name(&args.run) {
+        eprintln!("learner: error: {e}");
+        std::process::exit(2);
+    }
+    if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
+        eprintln!(
+            "learner: error: --actors must be in 1..={}",
+            proxima_protocol::MAX_ACTORS
+        );
+        std::process::exit(2);
+    }
+    tch::set_num_threads(args.torch_threads.max(1));
+    proxima_protocol::shutdown::install();
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(&args.run));
+    let result = if args.in_process
+        || cfg.advantage == proxima_learner::config::AdvantageKind::EpisodeReturns
+    {
+        proxima_learner::local::train_in_process(
+            &cfg,
+            Some(&run_dir),
+            &proxima_protocol::shutdown::requested,
+            args.quiet,
+        )
+    } else {
+        run_learner(
+            &cfg,
+            &ServiceOptions {
+                run: args.run.clone(),
+                run_dir,
+                num_actors: args.actors,
+                quiet: args.quiet,
+            },
+        )
+    };
+    let code = match result {
+        Ok(s) => match s.stop_reason {
+            StopReason::Solved => 0,
+            StopReason::Interrupted => 130,
+            StopReason::Failed(_) => 1,
+            _ => 3,
+        },
+        Err(e) => {
+            eprintln!("learner: error: {e:#}");
+            1
+        }
+    };
+    std::process::exit(code);
+}

@@ -102,6 +102,22 @@ impl ControlPublisher {
         Ok(())
     }
 
+    /// After a stop: keeps the message available, re-sending it to late joiners, until no
+    /// subscriber is left (every actor has gone) or `timeout` passes. Returns whether they left.
+    pub fn wait_for_subscribers_to_leave(&mut self, timeout: std::time::Duration) -> bool {
+        let start = std::time::Instant::now();
+        loop {
+            if self.service.dynamic_config().number_of_subscribers() == 0 {
+                return true;
+            }
+            if start.elapsed() >= timeout {
+                return false;
+            }
+            let _ = self.republish();
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    }
+
     fn notify(&self) -> Result<(), ProtocolError> {
         self.notifier
             .notify()

@@ -1,0 +1,266 @@
+//! The learner process of a distributed run: publishes the run spec and the weights,
+//! waits for rollouts (event-driven, no busy polling), validates them, drops stale ones,
+//! runs the update, evaluates, checkpoints and finally tells the actors to stop.
+
+use crate::batch::{BatchBuilder, Segment};
+use crate::checkpoint;
+use crate::config::{parse_device, PpoConfig, SolvedCriterion};
+use crate::evaluate::evaluate_greedy;
+use crate::local::{eval_seed, training_state};
+use crate::optim::annealed_lr;
+use crate::run_log::{RunLog, StopReason};
+use crate::summary::Summary;
+use crate::update::PpoUpdater;
+use anyhow::{Context, Result};
+use proxima_policy::Policy;
+use proxima_protocol::{
+    open_node, shutdown, unix_ms_now, ControlPublisher, Received, RejectionCounts,
+    RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidationContext,
+    WeightsPublisher, PROTOCOL_VERSION,
+};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Options of the learner process beyond the hyperparameters.
+#[derive(Debug, Clone)]
+pub struct ServiceOptions {
+    pub run: String,
+    pub run_dir: PathBuf,
+    pub num_actors: u32,
+    pub quiet: bool,
+}
+
+/// How often the newest spec and weights are re-sent for actors that joined late.
+const REPUBLISH_EVERY: Duration = Duration::from_millis(200);
+/// At most one log line per rejection reason per this interval.
+const REJECTION_LOG_EVERY: Duration = Duration::from_secs(2);
+
+/// Rollouts per weights version each actor may publish: its share of a batch, times
+/// (1 + max_policy_lag) so that in asynchronous mode actors keep collecting while the
+/// learner trains; in synchronous mode exactly its share.
+pub fn segments_per_version(cfg: &PpoConfig, num_actors: u32) -> u32 {
+    let share = cfg.segments_per_batch().div_ceil(num_actors.max(1));
+    share * (1 + cfg.max_policy_lag)
+}
+
+/// Runs the learner of a distributed run to its end.
+pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
+    let device = parse_device(&cfg.device).map_err(anyhow::Error::msg)?;
+    let learner_start = unix_ms_now();
+    let node = open_node(&opts.run, "learner")?;
+    let env = proxima_envs::make(&cfg.env_id)?;
+    let obs_dim = env.spec().observation_space.dim();
+    let num_actions = match env.spec().action_space {
+        proxima_envs::Space::Discrete { n } => n,
+        _ => anyhow::bail!(
+            "{} has a continuous action space; only discrete actions are trained so far",
+            cfg.env_id
+        ),
+    };
+    tch::manual_seed(cfg.seed as i64);
+    let arch = cfg.policy_arch(obs_dim, num_actions);
+    let policy = Policy::new(&arch, device)?;
+    let mut updater = PpoUpdater::new(policy, cfg);
+    std::fs::create_dir_all(&opts.run_dir)
+        .with_context(|| format!("creating {}", opts.run_dir.display()))?;
+    std::fs::write(opts.run_dir.join("config.toml"), cfg.to_toml())?;
+    let mut log = RunLog::new(cfg, Some(&opts.run_dir.join("metrics.csv")), opts.quiet)?;
+
+    let spec = RunSpec {
+        protocol_version: PROTOCOL_VERSION,
+        run_name: opts.run.clone(),
+        env_id: cfg.env_id.clone(),
+        obs_dim: obs_dim as u32,
+        num_actions: num_actions as u32,
+        policy_json: serde_json::to_string(&arch)?,
+        num_params: arch.num_params() as u64,
+        num_actors: opts.num_actors,
+        num_envs: cfg.num_envs,
+        rollout_steps: cfg.rollout_steps,
+        synchronous: cfg.synchronous,
+        segments_per_version: segments_per_version(cfg, opts.num_actors),
+        seed: cfg.seed,
+        learner_pid: std::process::id(),
+        learner_start_unix_ms: learner_start,
+    };
+    let layout = spec.layout()?;
+    let mut spec_pub = RunSpecPublisher::new(&node)?;
+    let mut weights_pub = WeightsPublisher::new(&node, arch.num_params(), learner_start)?;
+    let mut control = ControlPublisher::new(&node, learner_start)?;
+    let mut rollouts = RolloutSubscriber::new(&node)?;
+    let mut ready = RolloutReadyListener::new(&node)?;
+    let mut host_weights = vec![0f32; arch.num_params()];
+    let mut version = 0u64;
+    updater.policy.pack_into(&mut host_weights)?;
+    spec_pub.publish(&spec)?;
+    weights_pub.publish(version, &host_weights)?;
+
+    let needed = if cfg.synchronous {
+        (segments_per_version(cfg, opts.num_actors) * opts.num_actors) as usize
+    } else {
+        cfg.segments_per_batch() as usize
+    };
+    let mut rejections = RejectionCounts::new();
+    let mut rejection_logged: std::collections::HashMap<&'static str, Instant> = Default::default();
+    let mut stale = 0u64;
+    let mut builder = BatchBuilder::default();
+    let mut last_republish = Instant::now();
+    let mut last_rollout = Instant::now();
+    let mut told_waiting = false;
+
+    let reason = 'training: loop {
+        // Gather one batch.
+        let mut lag_sum = 0u64;
+        while builder.segments() < needed {
+            if shutdown::requested() {
+                break 'training StopReason::Interrupted;
+            }
+            if cfg.max_seconds > 0.0 && log.wall_seconds() >= cfg.max_seconds {
+                break 'training StopReason::MaxSeconds;
+            }
+            ready.wait(Duration::from_millis(20))?;
+            let ctx = ValidationContext {
+                layout,
+                num_actions: num_actions as u32,
+                num_actors: opts.num_actors,
+                current_policy_version: version,
+                learner_start_unix_ms: learner_start,
+            };
+            while builder.segments() < needed {
+                let Some(received) = rollouts.receive(&ctx)? else {
+                    break;
+                };
+                last_rollout = Instant::now();
+                told_waiting = false;
+                match received {
+                    Received::Rejected(r) => {
+                        rejections.record(r);
+                        let now = Instant::now();
+                        let due = rejection_logged
+                            .get(r.as_str())
+                            .is_none_or(|t| now.duration_since(*t) > REJECTION_LOG_EVERY);
+                        if due {
+                            rejection_logged.insert(r.as_str(), now);
+                            let who = rollouts
+                                .last_rejected_header()
+                                .map(|h| format!("claimed actor {} seq {}", h.actor_id, h.seq))
+                                .unwrap_or_default();
+                            eprintln!(
+                                "learner: rejected a rollout ({}; {who}); {} rejected so far: {rejections}",
+                                r.as_str(),
+                                rejections.total()
+                            );
+                        }
+                    }
+                    Received::Valid(v) => {
+                        let h = *v.header();
+                        let sections = v.sections();
+                        log.env_steps += layout.steps_envs() as u64;
+                        log.add_episodes(sections.episode_returns.iter().map(|&r| r as f64));
+                        let lag = version - h.policy_version;
+                        let acceptable = if cfg.synchronous {
+                            lag == 0
+                        } else {
+                            lag <= cfg.max_policy_lag as u64
+                        };
+                        if !acceptable {
+                            stale += 1;
+                            continue;
+                        }
+                        lag_sum += lag;
+                        let seg = Segment {
+                            num_steps: layout.num_steps() as usize,
+                            num_envs: layout.num_envs() as usize,
+                            obs_dim,
+                            observations: sections.observations,
+                            actions: sections.actions,
+                            behavior_log_probs: sections.behavior_log_probs,
+                            behavior_values: sections.behavior_values,
+                            rewards: sections.rewards,
+                            terminated: sections.terminated,
+                            truncated: sections.truncated,
+                            final_observations: sections.final_observations,
+                        };
+                        builder.push(&updater.policy, &seg, (h.actor_id, h.seq), cfg)?;
+                    }
+                }
+            }
+            if last_republish.elapsed() >= REPUBLISH_EVERY {
+                spec_pub.republish()?;
+                weights_pub.republish()?;
+                last_republish = Instant::now();
+            }
+            if !told_waiting && last_rollout.elapsed() > Duration::from_secs(3) && !opts.quiet {
+                eprintln!(
+                    "learner: waiting for actors of run '{}' (start them with: actor --run {})",
+                    opts.run, opts.run
+                );
+                told_waiting = true;
+            }
+        }
+        let segments = builder.segments();
+        let batch = builder.finish(obs_dim, device)?;
+        let lr = if cfg.anneal_lr {
+            annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
+        } else {
+            cfg.learning_rate
+        };
+        let metrics = updater.update(&batch, cfg, lr);
+        version += 1;
+        updater.policy.pack_into(&mut host_weights)?;
+        weights_pub.publish(version, &host_weights)?;
+        if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
+            let eval = evaluate_greedy(
+                &updater.policy,
+                &cfg.env_id,
+                cfg.eval_episodes as usize,
+                eval_seed(cfg.seed, log.test_returns.len() as u64),
+                (cfg.solved_criterion == SolvedCriterion::GreedyMean)
+                    .then_some(cfg.reward_threshold),
+            )
+            .map_err(anyhow::Error::msg)?;
+            log.add_eval(eval);
+        }
+        log.add_update(
+            metrics,
+            lag_sum as f64 / segments.max(1) as f64,
+            rejections.total(),
+            stale,
+        )?;
+        if let Some(r) = log.stop_reason() {
+            break r;
+        }
+        if cfg.checkpoint_interval > 0 && log.updates % cfg.checkpoint_interval as u64 == 0 {
+            checkpoint::save(
+                &opts.run_dir,
+                &cfg.env_id,
+                &updater.policy,
+                &updater.adam,
+                &training_state(cfg, &updater, &log),
+            )?;
+        }
+    };
+    // Tell the actors first, so they stop stepping while the checkpoint is written.
+    control.send_stop(0)?;
+    if !opts.quiet {
+        println!("{}", log.final_line(&reason));
+        if rejections.total() > 0 || stale > 0 {
+            println!(
+                "learner: {} rollouts rejected ({rejections}), {stale} dropped as stale",
+                rejections.total()
+            );
+        }
+    }
+    checkpoint::save(
+        &opts.run_dir,
+        &cfg.env_id,
+        &updater.policy,
+        &updater.adam,
+        &training_state(cfg, &updater, &log),
+    )?;
+    let summary = Summary::from_log(&log, &reason);
+    summary.write(&opts.run_dir)?;
+    // Keep the control message available until the actors have left (bounded).
+    control.wait_for_subscribers_to_leave(Duration::from_millis(1500));
+    Ok(summary)
+}
