@@ -30,10 +30,33 @@ pub struct TrainingState {
     pub adam_step: u64,
     pub solved: bool,
     pub train_returns: Vec<f64>,
+    /// NaN (an evaluation that gave up early) is written as null.
+    #[serde(with = "nan_as_null")]
     pub test_returns: Vec<f64>,
+    #[serde(with = "nan_as_null")]
     pub policy_losses: Vec<f64>,
+    #[serde(with = "nan_as_null")]
     pub value_losses: Vec<f64>,
     pub config: PpoConfig,
+}
+
+/// JSON has no NaN: such values travel as null.
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        v.iter()
+            .map(|x| (!x.is_nan()).then_some(*x))
+            .collect::<Vec<Option<f64>>>()
+            .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Ok(Vec::<Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(|x| x.unwrap_or(f64::NAN))
+            .collect())
+    }
 }
 
 /// A checkpoint read back.

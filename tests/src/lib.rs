@@ -1,1 +1,149 @@
-//! placeholder
+//! Helpers of the end-to-end tests, which start the real `launch`, `learner` and `actor`
+//! binaries from `target/release` (the README's test command builds them first).
+//!
+//! # Layout
+//! - [`bin`]: the path of a built binary; fails clearly when it is missing.
+//! - [`unique_run`], [`TempDir`]: a run name and a run directory no other test uses.
+//! - [`wait_with_timeout`]: waits for a child with a deadline (killing it past the deadline).
+//! - [`Output`]: what a finished child printed.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// The workspace root (this crate lives in `<root>/tests`).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// `target/release/<name>`; panics with the command that builds it when it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("target"));
+    let p = target.join("release").join(name);
+    assert!(
+        p.exists(),
+        "{} is missing: build the binaries first (cargo build --release --workspace --bins, or ./run test)",
+        p.display()
+    );
+    p
+}
+
+/// A run name unique to this test process and call (<= 24 characters).
+pub fn unique_run(tag: &str) -> String {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    let n = N.fetch_add(1, Ordering::SeqCst);
+    let tag: String = tag.chars().take(8).collect();
+    format!("t{}-{}-{}", std::process::id(), n, tag)
+}
+
+/// A temporary directory removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("proxima-{}", unique_run(tag)));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).expect("create temp dir");
+        Self(p)
+    }
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// What a finished child printed.
+#[derive(Debug)]
+pub struct Output {
+    pub status: ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Output {
+    pub fn code(&self) -> Option<i32> {
+        self.status.code()
+    }
+}
+
+/// Spawns `cmd` with piped output.
+pub fn spawn(cmd: &mut Command) -> Child {
+    cmd.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn")
+}
+
+/// Waits for `child` at most `timeout`; past it the child is killed and the test fails.
+pub fn wait_with_timeout(mut child: Child, timeout: Duration) -> Output {
+    let mut out = child.stdout.take();
+    let mut err = child.stderr.take();
+    let t_out = std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(o) = out.as_mut() {
+            let _ = o.read_to_string(&mut s);
+        }
+        s
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(e) = err.as_mut() {
+            let _ = e.read_to_string(&mut s);
+        }
+        s
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            break s;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            let (o, e) = (
+                t_out.join().unwrap_or_default(),
+                t_err.join().unwrap_or_default(),
+            );
+            panic!("process did not finish within {timeout:?}\nstdout:\n{o}\nstderr:\n{e}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    Output {
+        status,
+        stdout: t_out.join().unwrap_or_default(),
+        stderr: t_err.join().unwrap_or_default(),
+    }
+}
+
+/// Runs `cmd` to completion within `timeout`.
+pub fn run(cmd: &mut Command, timeout: Duration) -> Output {
+    wait_with_timeout(spawn(cmd), timeout)
+}
+
+/// Reads `dir/summary.json`.
+pub fn summary(dir: &Path) -> serde_json::Value {
+    let p = dir.join("summary.json");
+    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+/// Asserts that no iceoryx2 file of `run` remains in /dev/shm or under its root.
+pub fn assert_no_leftovers(run: &str) {
+    let left = proxima_protocol::leftover_files(run);
+    assert!(
+        left.is_empty(),
+        "run {run} left iceoryx2 files behind: {left:?}"
+    );
+}
