@@ -58,6 +58,12 @@ pub struct LaunchArgs {
     /// TOML file of hyperparameters laid over the preset (flags override it)
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Continue the run in this directory from its last checkpoint (its config.toml is the base; flags override it)
+    #[arg(long, conflicts_with_all = ["run_dir", "config"])]
+    pub resume: Option<PathBuf>,
+    /// Restarts of the learner (from its last checkpoint) before launch gives up on the run
+    #[arg(long, default_value_t = 3)]
+    pub max_learner_restarts: u32,
     /// Restarts of one actor before launch gives up on the run
     #[arg(long, default_value_t = 5)]
     pub max_actor_restarts: u32,
@@ -138,11 +144,9 @@ pub fn run(args: LaunchArgs) -> i32 {
 
 fn run_inner(args: LaunchArgs) -> Result<i32> {
     // Everything that can be wrong with the arguments is found before any file or process exists.
-    let cfg = match proxima_learner::config::effective_config(
-        args.preset,
-        args.config.as_deref(),
-        &args.hyperparameters,
-    ) {
+    let resume_config = args.resume.as_ref().map(|d| d.join("config.toml"));
+    let file = resume_config.as_deref().or(args.config.as_deref());
+    let cfg = match proxima_learner::config::effective_config(args.preset, file, &args.hyperparameters) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("launch: error: {e:#}");
@@ -150,11 +154,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         }
     };
     if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
-        eprintln!(
-            "launch: error: --actors must be in 1..={}, got {}",
-            proxima_protocol::MAX_ACTORS,
-            args.actors
-        );
+        eprintln!("launch: error: --actors must be in 1..={}, got {}", proxima_protocol::MAX_ACTORS, args.actors);
         return Ok(exit_code::USAGE);
     }
     let run = args.run.clone().unwrap_or_else(fresh_run_name);
@@ -162,16 +162,17 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         eprintln!("launch: error: {e}");
         return Ok(exit_code::USAGE);
     }
-    let run_dir = args
-        .run_dir
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
-    if run_dir
-        .join(proxima_learner::summary::SUMMARY_FILE)
-        .exists()
-    {
+    let run_dir = args.resume.clone().or_else(|| args.run_dir.clone()).unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    let checkpoint_state = run_dir.join(proxima_learner::checkpoint::CHECKPOINT_DIR).join("state.json");
+    if let Some(dir) = &args.resume {
+        if !checkpoint_state.exists() {
+            eprintln!("launch: error: {} has no checkpoint to resume from (no checkpoint/state.json)", dir.display());
+            return Ok(exit_code::USAGE);
+        }
+    } else if run_dir.join(proxima_learner::summary::SUMMARY_FILE).exists() || checkpoint_state.exists() {
         eprintln!(
-            "launch: error: {} already holds a finished run; choose another --run-dir (or --run)",
+            "launch: error: {} already holds a run; continue it with --resume {} or choose another --run-dir",
+            run_dir.display(),
             run_dir.display()
         );
         return Ok(exit_code::USAGE);
@@ -181,63 +182,51 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
 
     shutdown::install();
     proxima_protocol::claim_run(&run).with_context(|| format!("cannot start run '{run}'"))?;
-    std::fs::create_dir_all(&run_dir)
-        .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
     let config_path = run_dir.join("config.toml");
-    std::fs::write(&config_path, cfg.to_toml())
+    proxima_policy::checkpoint::atomic_write(&config_path, cfg.to_toml().as_bytes())
         .with_context(|| format!("cannot write {}", config_path.display()))?;
     let in_process = cfg.advantage == AdvantageKind::EpisodeReturns;
     if !args.quiet {
+        let what = if args.resume.is_some() { "resuming run" } else { "run" };
         if in_process {
-            println!("launch: run '{run}' in {} (the tutorial's one-episode updates run inside the learner; no actors)", run_dir.display());
+            println!("launch: {what} '{run}' in {} (the tutorial's one-episode updates run inside the learner; no actors)", run_dir.display());
         } else {
-            println!(
-                "launch: run '{run}' in {}, {} actors, {} mode",
-                run_dir.display(),
-                args.actors,
-                if cfg.synchronous {
-                    "synchronous"
-                } else {
-                    "asynchronous"
-                }
-            );
+            let mode = if cfg.synchronous { "synchronous" } else { "asynchronous" };
+            println!("launch: {what} '{run}' in {}, {} actors, {mode} mode", run_dir.display(), args.actors);
         }
     }
 
-    let mut learner_cmd = Command::new(&learner_bin);
-    learner_cmd
-        .arg("--run")
-        .arg(&run)
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .arg("--actors")
-        .arg(args.actors.to_string())
-        .arg("--config")
-        .arg(&config_path);
-    if in_process {
-        learner_cmd.arg("--in-process");
-    }
-    if args.quiet {
-        learner_cmd.arg("--quiet");
-    }
-    let mut learner = Some(spawn(learner_cmd)?);
-    let actor_cmd = |id: u32| {
-        let mut c = Command::new(&actor_bin);
-        c.arg("--run")
-            .arg(&run)
-            .arg("--actor-id")
-            .arg(id.to_string());
+    let learner_cmd = |resume: bool| {
+        let mut c = Command::new(&learner_bin);
+        c.arg("--run").arg(&run).arg("--run-dir").arg(&run_dir).arg("--actors").arg(args.actors.to_string());
+        c.arg("--config").arg(&config_path);
+        if in_process {
+            c.arg("--in-process");
+        }
+        if args.quiet {
+            c.arg("--quiet");
+        }
+        if resume {
+            c.arg("--resume");
+        }
         c
     };
+    let actor_cmd = |id: u32| {
+        let mut c = Command::new(&actor_bin);
+        c.arg("--run").arg(&run).arg("--actor-id").arg(id.to_string());
+        if args.quiet {
+            c.arg("--quiet");
+        }
+        c
+    };
+    let mut learner = Some(spawn(learner_cmd(args.resume.is_some()))?);
+    let mut learner_restarts = 0u32;
+    let mut learner_restart_at: Option<Instant> = None;
     let mut actors: Vec<ActorSlot> = Vec::new();
     if !in_process {
         for id in 0..args.actors {
-            actors.push(ActorSlot {
-                id,
-                child: Some(spawn(actor_cmd(id))?),
-                restarts: 0,
-                restart_at: None,
-            });
+            actors.push(ActorSlot { id, child: Some(spawn(actor_cmd(id))?), restarts: 0, restart_at: None });
         }
     }
 
@@ -247,39 +236,53 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     let mut gave_up = false;
     loop {
         let now = Instant::now();
-        // Ctrl-C / SIGTERM: forward once; a second one (or 2 s without exiting) forces.
+        // Ctrl-C / SIGTERM: forward once; a second one (or 1.8 s without exiting) forces.
         if shutdown::requested() && forwarded_at.is_none() {
             forwarded_at = Some(now);
-            if let Some(l) = &learner {
-                signal(l, libc::SIGTERM);
-            }
-            for a in actors.iter().filter_map(|a| a.child.as_ref()) {
-                signal(a, libc::SIGTERM);
+            learner_restart_at = None;
+            for c in learner.iter().chain(actors.iter().filter_map(|a| a.child.as_ref())) {
+                signal(c, libc::SIGTERM);
             }
         }
         let force = shutdown::count() >= 2
             || forwarded_at.is_some_and(|t| now.duration_since(t) > Duration::from_millis(1800))
             || learner_done_at.is_some_and(|t| now.duration_since(t) > Duration::from_secs(3));
         if force {
-            for c in learner
-                .iter()
-                .chain(actors.iter().filter_map(|a| a.child.as_ref()))
-            {
+            for c in learner.iter().chain(actors.iter().filter_map(|a| a.child.as_ref())) {
                 signal(c, libc::SIGKILL);
             }
         }
         if let Some(l) = &mut learner {
             if let Some(status) = l.try_wait().context("waiting for the learner")? {
-                learner_status = Some(status);
                 learner = None;
-                learner_done_at = Some(now);
+                // A learner that died (not one that finished or was stopped) is restarted
+                // from its last checkpoint; the actors keep running and follow it.
+                let crashed = status.code().is_none_or(|c| c == exit_code::FAILED);
+                if crashed && forwarded_at.is_none() && !gave_up && learner_restarts < args.max_learner_restarts {
+                    learner_restarts += 1;
+                    let backoff = Duration::from_millis(200u64 << learner_restarts.min(5));
+                    eprintln!("launch: the learner ended ({}); restarting it from its last checkpoint in {backoff:?}", describe(status));
+                    learner_restart_at = Some(now + backoff);
+                } else {
+                    if crashed && forwarded_at.is_none() && !gave_up {
+                        eprintln!("launch: the learner failed {} times (last: {}); giving up on the run", learner_restarts + 1, describe(status));
+                    }
+                    learner_status = Some(status);
+                    learner_done_at = Some(now);
+                }
+            }
+        } else if let Some(at) = learner_restart_at {
+            if now >= at {
+                learner_restart_at = None;
+                learner = Some(spawn(learner_cmd(checkpoint_state.exists()))?);
             }
         }
+        let learner_alive = learner.is_some() || learner_restart_at.is_some();
         for slot in actors.iter_mut() {
             if let Some(c) = &mut slot.child {
                 if let Some(status) = c.try_wait().context("waiting for an actor")? {
                     slot.child = None;
-                    let stopping = learner.is_none() || forwarded_at.is_some() || gave_up;
+                    let stopping = !learner_alive || forwarded_at.is_some() || gave_up;
                     if !status.success() && !stopping {
                         if slot.restarts >= args.max_actor_restarts {
                             eprintln!(
@@ -292,42 +295,37 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                             if let Some(l) = &learner {
                                 signal(l, libc::SIGTERM);
                             }
+                            learner_restart_at = None;
                         } else {
                             let backoff = Duration::from_millis(100u64 << slot.restarts.min(6));
-                            eprintln!(
-                                "launch: actor {} ended ({}); restarting in {:?}",
-                                slot.id,
-                                describe(status),
-                                backoff
-                            );
+                            eprintln!("launch: actor {} ended ({}); restarting it in {backoff:?}", slot.id, describe(status));
                             slot.restarts += 1;
                             slot.restart_at = Some(now + backoff);
                         }
                     }
                 }
             } else if let Some(at) = slot.restart_at {
-                if now >= at && learner.is_some() && forwarded_at.is_none() && !gave_up {
+                if now >= at && learner_alive && forwarded_at.is_none() && !gave_up {
                     slot.child = Some(spawn(actor_cmd(slot.id))?);
+                    slot.restart_at = None;
+                } else if !learner_alive || forwarded_at.is_some() || gave_up {
                     slot.restart_at = None;
                 }
             }
         }
-        if learner.is_none() && actors.iter().all(|a| a.child.is_none()) {
+        if learner.is_none() && learner_restart_at.is_none() && actors.iter().all(|a| a.child.is_none() && a.restart_at.is_none()) {
             break;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let removed = proxima_protocol::remove_run_files(&run).unwrap_or(0);
-    let _ = removed;
+    // Every process of the run has been reaped: nothing of it may stay in shared memory.
+    proxima_protocol::remove_run_files(&run).with_context(|| format!("removing the shared-memory files of run '{run}'"))?;
     let code = match learner_status.and_then(|s| s.code()) {
         _ if gave_up => exit_code::FAILED,
         Some(c) => c,
         None if forwarded_at.is_some() => exit_code::INTERRUPTED,
         None => {
-            eprintln!(
-                "launch: the learner ended by {}",
-                learner_status.map(describe).unwrap_or_default()
-            );
+            eprintln!("launch: the learner ended by {}", learner_status.map(describe).unwrap_or_default());
             exit_code::FAILED
         }
     };

@@ -211,3 +211,42 @@ pub fn restore_adam(adam: &mut FlatAdam, loaded: &Loaded) {
         .copy_(&Tensor::from_slice(&loaded.exp_avg_sq).to_device(dev));
     adam.step = loaded.state.adam_step;
 }
+
+/// Prepares `run_dir` to continue from its last checkpoint: reads it, and cuts
+/// `metrics.csv` back to the rows the checkpoint covers (rows written after it belong to
+/// updates whose results were lost with the crash), so the curves continue where the
+/// counters do. Removes a stale `summary.json`.
+pub fn prepare_resume(run_dir: &Path) -> Result<Loaded, CheckpointError> {
+    let loaded = load(run_dir)?;
+    let csv = run_dir.join("metrics.csv");
+    if let Ok(text) = std::fs::read_to_string(&csv) {
+        let mut kept: Vec<&str> = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let update: Option<u64> = line.split(',').next().and_then(|f| f.parse().ok());
+            if i == 0 || update.is_some_and(|u| u <= loaded.state.updates) {
+                kept.push(line);
+            }
+        }
+        let mut out = kept.join("\n");
+        out.push('\n');
+        atomic_write(&csv, out.as_bytes())?;
+    }
+    let _ = std::fs::remove_file(run_dir.join(crate::summary::SUMMARY_FILE));
+    Ok(loaded)
+}
+
+/// Puts a loaded checkpoint into the policy and optimizer.
+pub fn restore_updater(updater: &mut crate::update::PpoUpdater, loaded: &Loaded) -> Result<(), CheckpointError> {
+    if loaded.arch != *updater.policy.arch() {
+        return Err(CheckpointError::Invalid {
+            path: CHECKPOINT_DIR.into(),
+            reason: format!("the checkpoint's network {:?} differs from the configured one {:?}", loaded.arch, updater.policy.arch()),
+        });
+    }
+    updater
+        .policy
+        .load_flat(&loaded.flat)
+        .map_err(|e| CheckpointError::Invalid { path: CHECKPOINT_DIR.into(), reason: e.to_string() })?;
+    restore_adam(&mut updater.adam, loaded);
+    Ok(())
+}

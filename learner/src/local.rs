@@ -32,6 +32,7 @@ pub fn train_in_process(
     run_dir: Option<&Path>,
     stop: &dyn Fn() -> bool,
     quiet: bool,
+    resume: bool,
 ) -> Result<Summary> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     let device = parse_device(&cfg.device).map_err(anyhow::Error::msg)?;
@@ -55,11 +56,27 @@ pub fn train_in_process(
             .with_context(|| format!("creating run directory {}", dir.display()))?;
         std::fs::write(dir.join("config.toml"), cfg.to_toml())?;
     }
+    let resumed = match (resume, run_dir) {
+        (true, Some(dir)) => {
+            let loaded = checkpoint::prepare_resume(dir).with_context(|| format!("cannot resume from {}", dir.display()))?;
+            checkpoint::restore_updater(&mut updater, &loaded)?;
+            Some(loaded)
+        }
+        (true, None) => anyhow::bail!("resuming needs a run directory"),
+        _ => None,
+    };
+    if let (None, Some(dir)) = (&resumed, run_dir) {
+        // A fresh start in a used directory starts a fresh metrics file.
+        let _ = std::fs::remove_file(dir.join("metrics.csv"));
+    }
     let mut log = RunLog::new(
         cfg,
         run_dir.map(|d| d.join("metrics.csv")).as_deref(),
         quiet,
     )?;
+    if let Some(l) = &resumed {
+        log.restore(&l.state);
+    }
     let act_with_dropout = cfg.dropout > 0.0;
     let reason = match cfg.advantage {
         AdvantageKind::Gae => {

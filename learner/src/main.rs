@@ -26,6 +26,9 @@ struct Args {
     /// TOML file of hyperparameters laid over the preset (flags override it)
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Continue the run in --run-dir from its last checkpoint (policy, optimizer, counters, learning-rate schedule); metrics are appended
+    #[arg(long)]
+    resume: bool,
     /// Collect and train in this one process, without actors or shared memory
     #[arg(long)]
     in_process: bool,
@@ -41,11 +44,10 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
-    let cfg = match proxima_learner::config::effective_config(
-        args.preset,
-        args.config.as_deref(),
-        &args.hyperparameters,
-    ) {
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(&args.run));
+    // A resumed run starts from the configuration it was saved with (flags still override it).
+    let config_file = args.config.clone().or_else(|| args.resume.then(|| run_dir.join("config.toml")));
+    let cfg = match proxima_learner::config::effective_config(args.preset, config_file.as_deref(), &args.hyperparameters) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("learner: error: {e}");
@@ -57,36 +59,17 @@ fn main() {
         std::process::exit(2);
     }
     if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
-        eprintln!(
-            "learner: error: --actors must be in 1..={}",
-            proxima_protocol::MAX_ACTORS
-        );
+        eprintln!("learner: error: --actors must be in 1..={}", proxima_protocol::MAX_ACTORS);
         std::process::exit(2);
     }
     tch::set_num_threads(args.torch_threads.max(1));
     proxima_protocol::shutdown::install();
-    let run_dir = args
-        .run_dir
-        .unwrap_or_else(|| PathBuf::from("runs").join(&args.run));
-    let result = if args.in_process
-        || cfg.advantage == proxima_learner::config::AdvantageKind::EpisodeReturns
-    {
-        proxima_learner::local::train_in_process(
-            &cfg,
-            Some(&run_dir),
-            &proxima_protocol::shutdown::requested,
-            args.quiet,
-        )
+    let in_process = args.in_process || cfg.advantage == proxima_learner::config::AdvantageKind::EpisodeReturns;
+    let result = if in_process {
+        proxima_learner::local::train_in_process(&cfg, Some(&run_dir), &proxima_protocol::shutdown::requested, args.quiet, args.resume)
     } else {
-        run_learner(
-            &cfg,
-            &ServiceOptions {
-                run: args.run.clone(),
-                run_dir,
-                num_actors: args.actors,
-                quiet: args.quiet,
-            },
-        )
+        let opts = ServiceOptions { run: args.run.clone(), run_dir, num_actors: args.actors, quiet: args.quiet, resume: args.resume };
+        run_learner(&cfg, &opts)
     };
     let code = match result {
         Ok(s) => match s.stop_reason {

@@ -176,6 +176,21 @@ impl RunLog {
         })
     }
 
+    /// Continues the counters and histories of a checkpoint (a resumed run).
+    pub fn restore(&mut self, state: &crate::checkpoint::TrainingState) {
+        self.wall_offset = state.wall_seconds;
+        self.updates = state.updates;
+        self.env_steps = state.env_steps;
+        self.episodes = state.episodes;
+        self.train_returns = state.train_returns.clone();
+        self.test_returns = state.test_returns.clone();
+        self.policy_losses = state.policy_losses.clone();
+        self.value_losses = state.value_losses.clone();
+        self.solved = false;
+        self.last_rate_mark = (state.wall_seconds, state.env_steps);
+        self.start = Instant::now();
+    }
+
     /// Seconds since the run started (including earlier processes of a resumed run).
     pub fn wall_seconds(&self) -> f64 {
         self.wall_offset + self.start.elapsed().as_secs_f64()

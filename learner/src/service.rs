@@ -28,6 +28,8 @@ pub struct ServiceOptions {
     pub run_dir: PathBuf,
     pub num_actors: u32,
     pub quiet: bool,
+    /// Continue from the run directory's last checkpoint.
+    pub resume: bool,
 }
 
 /// How often the newest spec and weights are re-sent for actors that joined late.
@@ -64,7 +66,25 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     std::fs::create_dir_all(&opts.run_dir)
         .with_context(|| format!("creating {}", opts.run_dir.display()))?;
     std::fs::write(opts.run_dir.join("config.toml"), cfg.to_toml())?;
+    let resumed = if opts.resume {
+        let loaded = checkpoint::prepare_resume(&opts.run_dir)
+            .with_context(|| format!("cannot resume from {}", opts.run_dir.display()))?;
+        checkpoint::restore_updater(&mut updater, &loaded)?;
+        Some(loaded)
+    } else {
+        None
+    };
+    if resumed.is_none() {
+        // A fresh start in a used directory starts a fresh metrics file.
+        let _ = std::fs::remove_file(opts.run_dir.join("metrics.csv"));
+    }
     let mut log = RunLog::new(cfg, Some(&opts.run_dir.join("metrics.csv")), opts.quiet)?;
+    if let Some(l) = &resumed {
+        log.restore(&l.state);
+        if !opts.quiet {
+            println!("learner: resuming at update {}, {} environment steps", l.state.updates, l.state.env_steps);
+        }
+    }
 
     let spec = RunSpec {
         protocol_version: PROTOCOL_VERSION,
@@ -90,7 +110,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     let mut rollouts = RolloutSubscriber::new(&node)?;
     let mut ready = RolloutReadyListener::new(&node)?;
     let mut host_weights = vec![0f32; arch.num_params()];
-    let mut version = 0u64;
+    let mut version = resumed.as_ref().map_or(0, |l| l.state.policy_version);
     updater.policy.pack_into(&mut host_weights)?;
     spec_pub.publish(&spec)?;
     weights_pub.publish(version, &host_weights)?;

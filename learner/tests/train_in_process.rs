@@ -12,7 +12,7 @@ fn fast_preset_solves_cartpole_in_process() {
     tch::set_num_threads(1);
     let mut cfg = PpoConfig::preset(Preset::Fast);
     cfg.seed = 3;
-    let s = train_in_process(&cfg, None, &|| false, true).unwrap();
+    let s = train_in_process(&cfg, None, &|| false, true, false).unwrap();
     assert_eq!(s.stop_reason, StopReason::Solved, "{s:?}");
     assert!(s.eval_mean_return.unwrap() >= 475.0 && s.eval_episodes == 100 && s.eval_complete);
     assert!(s.env_steps <= cfg.max_env_steps);
@@ -26,7 +26,7 @@ fn seed_preset_reaches_the_tutorial_threshold() {
     tch::set_num_threads(1);
     let mut cfg = PpoConfig::preset(Preset::Seed);
     cfg.seed = 1;
-    let s = train_in_process(&cfg, None, &|| false, true).unwrap();
+    let s = train_in_process(&cfg, None, &|| false, true, false).unwrap();
     assert_eq!(s.stop_reason, StopReason::Solved, "{s:?}");
     assert!(s.updates >= 100 && s.updates <= 500, "{s:?}");
 }
@@ -41,7 +41,7 @@ fn in_process_run_writes_its_outputs() {
     let mut cfg = PpoConfig::preset(Preset::Fast);
     cfg.max_updates = 3;
     cfg.seed = 2;
-    let s = train_in_process(&cfg, Some(&dir), &|| false, true).unwrap();
+    let s = train_in_process(&cfg, Some(&dir), &|| false, true, false).unwrap();
     let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert_eq!(csv.lines().count() as u64, 1 + s.updates);
     let loaded = proxima_learner::checkpoint::load(&dir).unwrap();
