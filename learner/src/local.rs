@@ -170,6 +170,7 @@ pub fn train_in_process(
         }
     };
     if !quiet {
+        log.finish_bar();
         println!("{}", log.final_line(&reason));
     }
     if let Some(dir) = run_dir {

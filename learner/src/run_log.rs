@@ -115,6 +115,19 @@ impl MetricsRow {
     }
 }
 
+fn progress_bar(cfg: &PpoConfig, quiet: bool) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stdout().is_terminal() || cfg.max_env_steps == 0 {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(cfg.max_env_steps);
+    let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}")
+        .map(|s| s.progress_chars("=> "))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    bar.set_style(style);
+    Some(bar)
+}
+
 /// Counters and histories of one run.
 pub struct RunLog {
     cfg: PpoConfig,
@@ -132,9 +145,14 @@ pub struct RunLog {
     pub value_losses: Vec<f64>,
     pub last_eval: Option<EvalResult>,
     pub solved: bool,
+    /// Rollouts rejected as invalid, and dropped as stale, so far (distributed runs).
+    pub rejected_rollouts: u64,
+    pub stale_rollouts: u64,
     csv: Option<BufWriter<File>>,
     last_rate_mark: (f64, u64),
     quiet: bool,
+    /// A progress bar over the step budget when stdout is a terminal; plain lines otherwise.
+    bar: Option<indicatif::ProgressBar>,
 }
 
 impl RunLog {
@@ -170,9 +188,12 @@ impl RunLog {
             value_losses: Vec::new(),
             last_eval: None,
             solved: false,
+            rejected_rollouts: 0,
+            stale_rollouts: 0,
             csv,
             last_rate_mark: (0.0, 0),
             quiet,
+            bar: progress_bar(cfg, quiet),
         })
     }
 
@@ -232,6 +253,8 @@ impl RunLog {
         stale: u64,
     ) -> std::io::Result<MetricsRow> {
         self.updates += 1;
+        self.rejected_rollouts = rejected;
+        self.stale_rollouts = stale;
         self.policy_losses.push(m.policy_loss);
         self.value_losses.push(m.value_loss);
         let now = self.wall_seconds();
@@ -261,10 +284,29 @@ impl RunLog {
             writeln!(w, "{}", row.csv_line())?;
             w.flush()?;
         }
+        if let Some(bar) = &self.bar {
+            bar.set_position(self.env_steps);
+            bar.set_message(format!("update {} | train {:.1} | {:.0} steps/s", row.update, row.train_return_mean, steps_per_second));
+        }
         if !self.quiet && self.updates % self.cfg.print_interval as u64 == 0 {
-            println!("{}", self.progress_line(&row));
+            self.print(&self.progress_line(&row));
         }
         Ok(row)
+    }
+
+    /// Prints a line above the progress bar (or plainly without one).
+    pub fn print(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None => println!("{line}"),
+        }
+    }
+
+    /// Removes the progress bar (before the final lines).
+    pub fn finish_bar(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
     }
 
     /// The tutorial's progress line plus steps, throughput and lag.
@@ -274,12 +316,18 @@ impl RunLog {
             let tail = &xs[xs.len().saturating_sub(n)..];
             tail.iter().map(|x| x.abs()).sum::<f64>() / tail.len().max(1) as f64
         };
+        // NaN: every recent evaluation stopped early, below the threshold.
+        let test = if row.test_return_rolling.is_nan() {
+            format!("<{}", self.cfg.reward_threshold)
+        } else {
+            format!("{:.1}", row.test_return_rolling)
+        };
         format!(
-            "Update: {:4} | Steps: {:7} | Mean Train Rewards: {:5.1} | Mean Test Rewards: {:5.1} | Mean Abs Policy Loss: {:5.2} | Mean Abs Value Loss: {:5.2} | {:7.0} steps/s | lag {:.2}",
+            "Update: {:4} | Steps: {:7} | Mean Train Rewards: {:5.1} | Mean Test Rewards: {:>5} | Mean Abs Policy Loss: {:5.2} | Mean Abs Value Loss: {:5.2} | {:7.0} steps/s | lag {:.2}",
             row.update,
             row.env_steps,
             row.train_return_mean,
-            row.test_return_rolling,
+            test,
             mean_abs(&self.policy_losses),
             mean_abs(&self.value_losses),
             row.steps_per_second,

@@ -263,6 +263,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     // Tell the actors first, so they stop stepping while the checkpoint is written.
     control.send_stop(0)?;
     if !opts.quiet {
+        log.finish_bar();
         println!("{}", log.final_line(&reason));
         if rejections.total() > 0 || stale > 0 {
             println!(

@@ -21,6 +21,10 @@ pub struct Summary {
     pub eval_mean_return: Option<f64>,
     pub eval_episodes: usize,
     pub eval_complete: bool,
+    /// Rollouts the learner rejected as invalid (see its log for the reasons).
+    pub rejected_rollouts: u64,
+    /// Rollouts dropped as older than max_policy_lag.
+    pub stale_rollouts: u64,
 }
 
 impl Summary {
@@ -36,6 +40,8 @@ impl Summary {
             eval_mean_return: eval.map(|e| e.mean).filter(|m| m.is_finite()),
             eval_episodes: eval.map(|e| e.returns.len()).unwrap_or(0),
             eval_complete: eval.map(|e| e.complete).unwrap_or(false),
+            rejected_rollouts: log.rejected_rollouts,
+            stale_rollouts: log.stale_rollouts,
         }
     }
 
