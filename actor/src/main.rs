@@ -27,6 +27,12 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
+    // The run's files (run directory, checkpoints, metrics) are its user's alone, like its
+    // shared memory.
+    // SAFETY: umask only changes this process's file-creation mask.
+    unsafe {
+        libc::umask(0o077);
+    }
     if !(args.learner_timeout > 0.0 && args.learner_timeout.is_finite()) {
         eprintln!("actor: error: --learner-timeout must be a positive number of seconds");
         std::process::exit(2);

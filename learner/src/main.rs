@@ -44,10 +44,26 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
-    let run_dir = args.run_dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(&args.run));
+    // The run's files (run directory, checkpoints, metrics) are its user's alone, like its
+    // shared memory.
+    // SAFETY: umask only changes this process's file-creation mask.
+    unsafe {
+        libc::umask(0o077);
+    }
+    let run_dir = args
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&args.run));
     // A resumed run starts from the configuration it was saved with (flags still override it).
-    let config_file = args.config.clone().or_else(|| args.resume.then(|| run_dir.join("config.toml")));
-    let cfg = match proxima_learner::config::effective_config(args.preset, config_file.as_deref(), &args.hyperparameters) {
+    let config_file = args
+        .config
+        .clone()
+        .or_else(|| args.resume.then(|| run_dir.join("config.toml")));
+    let cfg = match proxima_learner::config::effective_config(
+        args.preset,
+        config_file.as_deref(),
+        &args.hyperparameters,
+    ) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("learner: error: {e}");
@@ -59,16 +75,32 @@ fn main() {
         std::process::exit(2);
     }
     if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
-        eprintln!("learner: error: --actors must be in 1..={}", proxima_protocol::MAX_ACTORS);
+        eprintln!(
+            "learner: error: --actors must be in 1..={}",
+            proxima_protocol::MAX_ACTORS
+        );
         std::process::exit(2);
     }
     tch::set_num_threads(args.torch_threads.max(1));
     proxima_protocol::shutdown::install();
-    let in_process = args.in_process || cfg.advantage == proxima_learner::config::AdvantageKind::EpisodeReturns;
+    let in_process =
+        args.in_process || cfg.advantage == proxima_learner::config::AdvantageKind::EpisodeReturns;
     let result = if in_process {
-        proxima_learner::local::train_in_process(&cfg, Some(&run_dir), &proxima_protocol::shutdown::requested, args.quiet, args.resume)
+        proxima_learner::local::train_in_process(
+            &cfg,
+            Some(&run_dir),
+            &proxima_protocol::shutdown::requested,
+            args.quiet,
+            args.resume,
+        )
     } else {
-        let opts = ServiceOptions { run: args.run.clone(), run_dir, num_actors: args.actors, quiet: args.quiet, resume: args.resume };
+        let opts = ServiceOptions {
+            run: args.run.clone(),
+            run_dir,
+            num_actors: args.actors,
+            quiet: args.quiet,
+            resume: args.resume,
+        };
         run_learner(&cfg, &opts)
     };
     let code = match result {

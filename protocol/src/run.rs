@@ -146,7 +146,7 @@ pub fn open_node(run_name: &str, node_name: &str) -> Result<Node, ProtocolError>
         )));
     }
     let name = NodeName::new(node_name).map_err(|e| bad_node(format!("{e:?}")))?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&name)
         .config(&cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -155,7 +155,13 @@ pub fn open_node(run_name: &str, node_name: &str) -> Result<Node, ProtocolError>
             run: run_name.to_string(),
             node: node_name.to_string(),
             detail: format!("{e:?}"),
-        })
+        })?;
+    // iceoryx2 makes its folders group-readable (0750); the run's root is closed to
+    // everyone but its user, so no other account can even list the run's services.
+    // Best effort: a folder of another user (which then fails elsewhere) is left as it is.
+    use std::os::unix::fs::PermissionsExt;
+    let _ = std::fs::set_permissions(run_root(run_name), std::fs::Permissions::from_mode(0o700));
+    Ok(node)
 }
 
 /// Run name of a node opened with [`open_node`] (recovered from its shm prefix), for error
