@@ -20,6 +20,7 @@ pub mod config;
 pub mod evaluate;
 pub mod loss;
 pub mod optim;
+pub mod plots;
 pub mod update;
 
 pub use config::{PpoConfig, PpoOverrides, Preset};
