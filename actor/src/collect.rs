@@ -3,7 +3,7 @@
 //! the actor process, in a host buffer for in-process training).
 
 use proxima_envs::{EnvError, EpisodeStats, VecEnv};
-use proxima_policy::{sampling, Policy, PolicyError};
+use proxima_policy::{sampling, ActingPolicy, PolicyError};
 use proxima_protocol::RolloutSectionsMut;
 use rand::{Rng, SeedableRng};
 
@@ -65,9 +65,9 @@ impl Collector {
 
     /// Steps every environment `num_steps` times with `policy` and writes all sections of
     /// `out` except the episode statistics, which land in [`Collector::episodes`].
-    pub fn collect(
+    pub fn collect<P: ActingPolicy>(
         &mut self,
-        policy: &Policy,
+        mut policy: P,
         num_steps: usize,
         out: &mut RolloutSectionsMut<'_>,
     ) -> Result<(), CollectError> {
@@ -76,7 +76,7 @@ impl Collector {
         for t in 0..num_steps {
             let obs_t = &mut out.observations[t * e * d..(t + 1) * e * d];
             obs_t.copy_from_slice(self.envs.observations());
-            policy.infer_host(
+            policy.act(
                 obs_t,
                 e,
                 self.act_with_dropout,
@@ -116,9 +116,9 @@ impl Collector {
 
     /// The tutorial's collection: one whole episode of the first environment (the
     /// collector must have `num_envs == 1`), into `episode`.
-    pub fn collect_episode(
+    pub fn collect_episode<P: ActingPolicy>(
         &mut self,
-        policy: &Policy,
+        mut policy: P,
         episode: &mut OwnedEpisode,
     ) -> Result<(), CollectError> {
         assert_eq!(
@@ -134,7 +134,7 @@ impl Collector {
             episode
                 .observations
                 .extend_from_slice(self.envs.observations());
-            policy.infer_host(
+            policy.act(
                 &episode.observations[start..start + d],
                 1,
                 self.act_with_dropout,

@@ -17,9 +17,6 @@ struct Args {
     /// Seconds to wait for a learner (or for new weights) before giving up
     #[arg(long, default_value_t = 60.0)]
     learner_timeout: f64,
-    /// libtorch threads (the machine's cores are shared by all processes of a run)
-    #[arg(long, default_value_t = 1)]
-    torch_threads: i32,
     /// No progress messages
     #[arg(long)]
     quiet: bool,
@@ -37,7 +34,6 @@ fn main() {
         eprintln!("actor: error: --learner-timeout must be a positive number of seconds");
         std::process::exit(2);
     }
-    tch::set_num_threads(args.torch_threads.max(1));
     proxima_protocol::shutdown::install();
     let opts = ActorOptions {
         run: args.run,

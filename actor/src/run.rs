@@ -4,7 +4,7 @@ use crate::actor_seed;
 use crate::collect::Collector;
 use anyhow::{bail, Context, Result};
 use proxima_envs::Space;
-use proxima_policy::{Policy, PolicyArch};
+use proxima_policy::{HostPolicy, PolicyArch};
 use proxima_protocol::{
     open_node, shutdown, ControlSubscriber, RolloutPublisher, RunSpec, RunSpecSubscriber,
     WeightsReadyListener, WeightsSubscriber, PROTOCOL_VERSION,
@@ -122,7 +122,8 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorExit> {
             weights_ready.wait(Duration::from_millis(20))?;
         };
         let arch = check_spec(&spec, opts.actor_id)?;
-        let mut policy = Policy::new(&arch, tch::Device::Cpu)?;
+        let mut policy = HostPolicy::new(&arch)?;
+        policy.seed_dropout(actor_seed(spec.seed, opts.actor_id) ^ 0xd0);
         let mut weights = vec![0f32; arch.num_params()];
         let layout = spec.layout()?;
         let mut publisher = RolloutPublisher::new(&node, layout)?;
@@ -185,8 +186,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorExit> {
                 continue;
             }
             let mut loan = publisher.loan_full()?;
-            collector.collect(
-                &policy,
+            collector.collect(&mut policy,
                 layout.num_steps() as usize,
                 &mut loan.sections_mut(),
             )?;

@@ -1,0 +1,303 @@
+//! [`HostPolicy`]: the same network as [`crate::Policy`], evaluated in plain Rust on the
+//! host, for acting.
+//!
+//! Why a second evaluator: an actor needs only the forward pass, on a few to a few hundred
+//! observations at a time. Without libtorch an actor process starts in milliseconds
+//! instead of the ~0.2 s libtorch's initialisation costs, and a small batch avoids
+//! libtorch's per-call overhead. It reads the same [`PolicyArch`] and the same flat
+//! parameter buffer (the weights broadcast) in the same order, and a test checks that its
+//! outputs equal libtorch's to float precision.
+
+use crate::arch::{Activation, PolicyArch};
+use crate::network::PolicyError;
+
+/// One linear layer, weights stored transposed (`[in][out]`) so the inner loop runs over
+/// contiguous outputs and vectorises.
+#[derive(Clone, Debug)]
+struct Dense {
+    inputs: usize,
+    outputs: usize,
+    /// `[inputs * outputs]`, element `(i, o)` at `i * outputs + o`.
+    weight_t: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl Dense {
+    fn new(inputs: usize, outputs: usize) -> Self {
+        Self { inputs, outputs, weight_t: vec![0.0; inputs * outputs], bias: vec![0.0; outputs] }
+    }
+
+    /// Loads PyTorch's `[out][in]` weight and `[out]` bias.
+    fn load(&mut self, weight: &[f32], bias: &[f32]) {
+        for o in 0..self.outputs {
+            for i in 0..self.inputs {
+                self.weight_t[i * self.outputs + o] = weight[o * self.inputs + i];
+            }
+        }
+        self.bias.copy_from_slice(bias);
+    }
+
+    /// `y = W x + b` for one row.
+    #[inline]
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        y.copy_from_slice(&self.bias);
+        for (i, &xi) in x.iter().enumerate() {
+            let w = &self.weight_t[i * self.outputs..(i + 1) * self.outputs];
+            for (yo, &wo) in y.iter_mut().zip(w) {
+                *yo += wo * xi;
+            }
+        }
+    }
+}
+
+/// `tanh` as a rational function, accurate to a few float ulps on the whole line and
+/// vectorisable (libm's `tanhf` is neither inlined nor vectorised). The coefficients are
+/// the minimax fit on [-9, 9] commonly used for float tanh; beyond it tanh is ±1 in f32.
+#[inline]
+fn fast_tanh(x: f32) -> f32 {
+    let x = x.clamp(-9.0, 9.0);
+    let x2 = x * x;
+    let p = x2 * -2.760_768_5e-16 + 2.000_188e-13;
+    let p = x2 * p + -8.604_672e-11;
+    let p = x2 * p + 5.122_297e-8;
+    let p = x2 * p + 1.485_722_4e-5;
+    let p = x2 * p + 6.372_619_3e-4;
+    let p = x2 * p + 4.893_524_6e-3;
+    let p = x * p;
+    let q = x2 * 1.198_258_4e-6 + 1.185_347_1e-4;
+    let q = x2 * q + 2.268_434_6e-3;
+    let q = x2 * q + 4.893_525e-3;
+    p / q
+}
+
+fn activate(a: Activation, xs: &mut [f32]) {
+    match a {
+        Activation::Relu => xs.iter_mut().for_each(|x| *x = x.max(0.0)),
+        Activation::Tanh => xs.iter_mut().for_each(|x| *x = fast_tanh(*x)),
+    }
+}
+
+/// The network for acting, on the host.
+#[derive(Clone, Debug)]
+pub struct HostPolicy {
+    arch: PolicyArch,
+    /// Separate nets: actor layers 0..3 then critic layers 3..6. Shared backbone: layers
+    /// 0..2, then the policy head (2) and the value head (3).
+    layers: Vec<Dense>,
+    h1: Vec<f32>,
+    h2: Vec<f32>,
+    /// Dropout masks drawn per call when acting in training mode (the tutorial's way).
+    dropout_rng: u64,
+}
+
+impl HostPolicy {
+    /// A network of `arch` with all parameters zero; [`HostPolicy::load_flat`] fills it.
+    pub fn new(arch: &PolicyArch) -> Result<Self, PolicyError> {
+        arch.validate().map_err(PolicyError::BadArch)?;
+        let (i, h, a) = (arch.obs_dim, arch.hidden, arch.num_actions);
+        let layers = if arch.shared_backbone {
+            vec![Dense::new(i, h), Dense::new(h, h), Dense::new(h, a), Dense::new(h, 1)]
+        } else {
+            vec![Dense::new(i, h), Dense::new(h, h), Dense::new(h, a), Dense::new(i, h), Dense::new(h, h), Dense::new(h, 1)]
+        };
+        Ok(Self { arch: arch.clone(), layers, h1: vec![0.0; h], h2: vec![0.0; h], dropout_rng: 0x9E37_79B9_7F4A_7C15 })
+    }
+
+    pub fn arch(&self) -> &PolicyArch {
+        &self.arch
+    }
+
+    pub fn num_params(&self) -> usize {
+        self.layers.iter().map(|l| l.weight_t.len() + l.bias.len()).sum()
+    }
+
+    /// Loads the flat parameter buffer (layout order, as broadcast by the learner).
+    pub fn load_flat(&mut self, flat: &[f32]) -> Result<(), PolicyError> {
+        let n = self.num_params();
+        if flat.len() != n {
+            return Err(PolicyError::WrongParamCount { expected: n, got: flat.len() });
+        }
+        if let Some(index) = flat.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::NonFinite { index });
+        }
+        let layout = self.arch.layout();
+        for (k, layer) in self.layers.iter_mut().enumerate() {
+            let (w, b) = (&layout[2 * k], &layout[2 * k + 1]);
+            layer.load(&flat[w.offset..w.offset + w.len], &flat[b.offset..b.offset + b.len]);
+        }
+        Ok(())
+    }
+
+    /// Reseeds the generator of the dropout masks used when acting with `train = true`.
+    pub fn seed_dropout(&mut self, seed: u64) {
+        self.dropout_rng = seed | 1;
+    }
+
+    fn dropout(&mut self, which: u8, p: f64) {
+        let scale = 1.0 / (1.0 - p) as f32;
+        let threshold = (p * u32::MAX as f64) as u32;
+        let xs = if which == 1 { &mut self.h1 } else { &mut self.h2 };
+        for x in xs.iter_mut() {
+            // xorshift64*: cheap and good enough for dropout masks.
+            self.dropout_rng ^= self.dropout_rng >> 12;
+            self.dropout_rng ^= self.dropout_rng << 25;
+            self.dropout_rng ^= self.dropout_rng >> 27;
+            let r = (self.dropout_rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 32) as u32;
+            *x = if r < threshold { 0.0 } else { *x * scale };
+        }
+    }
+
+    /// The trunk (two hidden layers) of net `base` on one observation, into `h2`.
+    fn trunk(&mut self, base: usize, obs: &[f32], train: bool) {
+        let act = self.arch.activation;
+        let drop = if train { self.arch.dropout } else { 0.0 };
+        self.layers[base].forward(obs, &mut self.h1);
+        activate(act, &mut self.h1);
+        if drop > 0.0 {
+            self.dropout(1, drop);
+        }
+        let (l1, h1, h2) = (&self.layers[base + 1], &self.h1, &mut self.h2);
+        l1.forward(h1, h2);
+        activate(act, &mut self.h2);
+        if drop > 0.0 {
+            self.dropout(2, drop);
+        }
+    }
+
+    /// Forward pass on `n` observations `obs` (`[n * obs_dim]`): action logits into
+    /// `logits_out` (`[n * num_actions]`) and state values into `values_out` (`[n]`).
+    /// `train` applies dropout (acting as the tutorial does, in training mode).
+    pub fn infer(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) {
+        let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
+        let mut value = [0f32; 1];
+        for r in 0..n {
+            let x = &obs[r * d..(r + 1) * d];
+            let logits = &mut logits_out[r * a..(r + 1) * a];
+            if self.arch.shared_backbone {
+                self.trunk(0, x, train);
+                self.layers[2].forward(&self.h2, logits);
+                self.layers[3].forward(&self.h2, &mut value);
+            } else {
+                self.trunk(0, x, train);
+                self.layers[2].forward(&self.h2, logits);
+                self.trunk(3, x, train);
+                self.layers[5].forward(&self.h2, &mut value);
+            }
+            values_out[r] = value[0];
+        }
+    }
+}
+
+/// What acts in an actor: the host evaluator, or libtorch's network (both read the same
+/// architecture and parameters).
+pub trait ActingPolicy {
+    fn arch(&self) -> &PolicyArch;
+    /// As [`HostPolicy::infer`].
+    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError>;
+}
+
+impl ActingPolicy for HostPolicy {
+    fn arch(&self) -> &PolicyArch {
+        &self.arch
+    }
+    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
+        self.infer(obs, n, train, logits_out, values_out);
+        Ok(())
+    }
+}
+
+impl ActingPolicy for &mut HostPolicy {
+    fn arch(&self) -> &PolicyArch {
+        &self.arch
+    }
+    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
+        self.infer(obs, n, train, logits_out, values_out);
+        Ok(())
+    }
+}
+
+impl ActingPolicy for &crate::Policy {
+    fn arch(&self) -> &PolicyArch {
+        crate::Policy::arch(self)
+    }
+    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
+        self.infer_host(obs, n, train, logits_out, values_out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{InitScheme, Policy};
+
+    #[test]
+    fn fast_tanh_matches_libm() {
+        let mut worst = 0f32;
+        let mut x = -12.0f32;
+        while x < 12.0 {
+            worst = worst.max((fast_tanh(x) - x.tanh()).abs());
+            x += 0.001;
+        }
+        assert!(worst < 1e-6, "max error {worst}");
+        assert_eq!(fast_tanh(0.0), 0.0);
+    }
+
+    /// The host evaluator and libtorch's network give the same outputs from the same flat
+    /// parameters, for both architectures and both activations.
+    #[test]
+    fn matches_the_libtorch_network() {
+        for (shared, act) in [(false, Activation::Tanh), (true, Activation::Relu), (false, Activation::Relu), (true, Activation::Tanh)] {
+            let arch = PolicyArch {
+                obs_dim: 4,
+                num_actions: 3,
+                hidden: 16,
+                activation: act,
+                dropout: 0.0,
+                shared_backbone: shared,
+                init: InitScheme::TorchDefault,
+            };
+            tch::manual_seed(5);
+            let torch = Policy::new(&arch, tch::Device::Cpu).unwrap();
+            let mut host = HostPolicy::new(&arch).unwrap();
+            host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
+            let n = 7;
+            let obs: Vec<f32> = (0..n * 4).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21).collect();
+            let (mut lt, mut vt) = (vec![0f32; n * 3], vec![0f32; n]);
+            let (mut lh, mut vh) = (vec![0f32; n * 3], vec![0f32; n]);
+            torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
+            host.infer(&obs, n, false, &mut lh, &mut vh);
+            for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
+                assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{shared} {act:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// Dropout in acting zeroes about p of the hidden units and scales the rest.
+    #[test]
+    fn acting_with_dropout_changes_the_outputs_and_is_seeded() {
+        let arch = PolicyArch {
+            obs_dim: 4,
+            num_actions: 2,
+            hidden: 64,
+            activation: Activation::Relu,
+            dropout: 0.5,
+            shared_backbone: false,
+            init: InitScheme::TorchDefault,
+        };
+        tch::manual_seed(6);
+        let torch = Policy::new(&arch, tch::Device::Cpu).unwrap();
+        let mut host = HostPolicy::new(&arch).unwrap();
+        host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
+        let obs = [0.1f32, 0.2, -0.3, 0.4];
+        let (mut l0, mut v0) = ([0f32; 2], [0f32; 1]);
+        let (mut l1, mut v1) = ([0f32; 2], [0f32; 1]);
+        host.infer(&obs, 1, false, &mut l0, &mut v0);
+        host.seed_dropout(3);
+        host.infer(&obs, 1, true, &mut l1, &mut v1);
+        assert_ne!(l0, l1);
+        let (mut l2, mut v2) = ([0f32; 2], [0f32; 1]);
+        host.seed_dropout(3);
+        host.infer(&obs, 1, true, &mut l2, &mut v2);
+        assert_eq!((l1, v1), (l2, v2));
+    }
+}
