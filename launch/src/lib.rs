@@ -10,7 +10,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use proxima_learner::config::{AdvantageKind, PpoOverrides, Preset};
+use proxima_config::{AdvantageKind, PpoOverrides, Preset};
 use proxima_protocol::shutdown;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -146,7 +146,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     // Everything that can be wrong with the arguments is found before any file or process exists.
     let resume_config = args.resume.as_ref().map(|d| d.join("config.toml"));
     let file = resume_config.as_deref().or(args.config.as_deref());
-    let cfg = match proxima_learner::config::effective_config(args.preset, file, &args.hyperparameters) {
+    let cfg = match proxima_config::effective_config(args.preset, file, &args.hyperparameters) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("launch: error: {e:#}");
@@ -163,13 +163,13 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         return Ok(exit_code::USAGE);
     }
     let run_dir = args.resume.clone().or_else(|| args.run_dir.clone()).unwrap_or_else(|| PathBuf::from("runs").join(&run));
-    let checkpoint_state = run_dir.join(proxima_learner::checkpoint::CHECKPOINT_DIR).join("state.json");
+    let checkpoint_state = run_dir.join(proxima_config::files::CHECKPOINT_DIR).join("state.json");
     if let Some(dir) = &args.resume {
         if !checkpoint_state.exists() {
             eprintln!("launch: error: {} has no checkpoint to resume from (no checkpoint/state.json)", dir.display());
             return Ok(exit_code::USAGE);
         }
-    } else if run_dir.join(proxima_learner::summary::SUMMARY_FILE).exists() || checkpoint_state.exists() {
+    } else if run_dir.join(proxima_config::files::SUMMARY_FILE).exists() || checkpoint_state.exists() {
         eprintln!(
             "launch: error: {} already holds a run; continue it with --resume {} or choose another --run-dir",
             run_dir.display(),

@@ -4,7 +4,7 @@
 use crate::advantage::{self, GaeInput};
 use crate::config::PpoConfig;
 use crate::loss::explained_variance;
-use proxima_policy::{Policy, PolicyError};
+use crate::network::{NetworkError as PolicyError, Policy};
 use tch::{Kind, Tensor};
 
 /// One rollout as the learner reads it: `T` steps of `E` environments, every `[T * E]`

@@ -9,13 +9,14 @@
 use crate::config::PpoConfig;
 use crate::optim::FlatAdam;
 use proxima_policy::checkpoint::{atomic_write, read_policy, write_policy, CheckpointError};
-use proxima_policy::{Policy, PolicyArch};
+use crate::network::Policy;
+use proxima_policy::PolicyArch;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use tch::Tensor;
 
-pub const CHECKPOINT_DIR: &str = "checkpoint";
+pub use crate::config::files::CHECKPOINT_DIR;
 const STATE_FILE: &str = "state.json";
 const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 

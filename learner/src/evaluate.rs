@@ -1,7 +1,8 @@
 //! Evaluation: the greedy policy (dropout off) over N fresh episodes, stepped together.
 
 use proxima_envs::VecEnv;
-use proxima_policy::{sampling, Policy};
+use crate::network::Policy;
+use proxima_policy::sampling;
 use serde::{Deserialize, Serialize};
 
 /// Returns of one evaluation.

@@ -4,6 +4,8 @@
 //! # Layout
 //! - [`config`]: [`PpoConfig`], every hyperparameter with its `--help` line; the `seed`
 //!   (tutorial) and `fast` presets; TOML and flag overrides; validation.
+//! - [`network`]: [`Policy`], the network of `proxima_policy` on libtorch, for training.
+//! - [`config`]: re-export of the `proxima-config` crate.
 //! - [`advantage`]: returns and advantages as pure functions (the tutorial's, and GAE with
 //!   bootstrapping at truncation).
 //! - [`loss`]: the loss terms (clipped surrogate, entropy, value loss, reductions) and the
@@ -16,14 +18,17 @@
 
 pub mod advantage;
 pub mod batch;
-pub mod config;
 pub mod evaluate;
 pub mod loss;
+pub mod network;
 pub mod optim;
 pub mod plots;
 pub mod update;
 
+/// The configuration lives in its own libtorch-free crate (`launch` reads it too).
+pub use proxima_config as config;
 pub use config::{PpoConfig, PpoOverrides, Preset};
+pub use network::Policy;
 pub mod checkpoint;
 pub mod local;
 pub mod run_log;

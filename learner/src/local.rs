@@ -14,7 +14,7 @@ use crate::update::PpoUpdater;
 use anyhow::{Context, Result};
 use proxima_actor::collect::{Collector, OwnedEpisode};
 use proxima_actor::{actor_seed, OwnedRollout};
-use proxima_policy::Policy;
+use crate::network::Policy;
 use std::path::Path;
 
 /// Seed of the `k`-th evaluation's first episode: far from every training seed, fresh each time.
@@ -35,7 +35,7 @@ pub fn train_in_process(
     resume: bool,
 ) -> Result<Summary> {
     cfg.validate().map_err(anyhow::Error::msg)?;
-    let device = parse_device(&cfg.device).map_err(anyhow::Error::msg)?;
+    let device = crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
     tch::manual_seed(cfg.seed as i64);
     let spec = proxima_envs::make(&cfg.env_id)?.spec().clone();
     let (obs_dim, num_actions) = (
@@ -114,7 +114,7 @@ pub fn train_in_process(
                         &cfg.env_id,
                         cfg.eval_episodes as usize,
                         eval_seed(cfg.seed, log.test_returns.len() as u64),
-                        (cfg.solved_criterion == SolvedCriterion::GreedyMean)
+                        (cfg.eval_early_stop && cfg.solved_criterion == SolvedCriterion::GreedyMean)
                             .then_some(cfg.reward_threshold),
                     )
                     .map_err(anyhow::Error::msg)?;
@@ -185,6 +185,9 @@ pub fn train_in_process(
     let summary = Summary::from_log(&log, &reason);
     if let Some(dir) = run_dir {
         summary.write(dir)?;
+        if let Err(e) = crate::plots::write_plots(dir, cfg.reward_threshold) {
+            eprintln!("learner: could not write the plots: {e}");
+        }
     }
     Ok(summary)
 }

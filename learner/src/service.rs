@@ -12,7 +12,7 @@ use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
 use crate::update::PpoUpdater;
 use anyhow::{Context, Result};
-use proxima_policy::Policy;
+use crate::network::Policy;
 use proxima_protocol::{
     open_node, shutdown, unix_ms_now, ControlPublisher, Received, RejectionCounts,
     RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidationContext,
@@ -47,7 +47,7 @@ pub fn segments_per_version(cfg: &PpoConfig, num_actors: u32) -> u32 {
 
 /// Runs the learner of a distributed run to its end.
 pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
-    let device = parse_device(&cfg.device).map_err(anyhow::Error::msg)?;
+    let device = crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
     let learner_start = unix_ms_now();
     let node = open_node(&opts.run, "learner")?;
     let env = proxima_envs::make(&cfg.env_id)?;
@@ -235,7 +235,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
                 &cfg.env_id,
                 cfg.eval_episodes as usize,
                 eval_seed(cfg.seed, log.test_returns.len() as u64),
-                (cfg.solved_criterion == SolvedCriterion::GreedyMean)
+                (cfg.eval_early_stop && cfg.solved_criterion == SolvedCriterion::GreedyMean)
                     .then_some(cfg.reward_threshold),
             )
             .map_err(anyhow::Error::msg)?;
@@ -281,6 +281,9 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     )?;
     let summary = Summary::from_log(&log, &reason);
     summary.write(&opts.run_dir)?;
+    if let Err(e) = crate::plots::write_plots(&opts.run_dir, cfg.reward_threshold) {
+        eprintln!("learner: could not write the plots: {e}");
+    }
     // Keep the control message available until the actors have left (bounded).
     control.wait_for_subscribers_to_leave(Duration::from_millis(1500));
     Ok(summary)

@@ -4,7 +4,7 @@ use crate::run_log::{RunLog, StopReason};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-pub const SUMMARY_FILE: &str = "summary.json";
+pub use crate::config::files::SUMMARY_FILE;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {

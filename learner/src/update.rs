@@ -4,7 +4,7 @@ use crate::batch::Batch;
 use crate::config::{AdvantageNorm, PpoConfig};
 use crate::loss;
 use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
-use proxima_policy::Policy;
+use crate::network::Policy;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};

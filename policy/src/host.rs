@@ -1,5 +1,4 @@
-//! [`HostPolicy`]: the same network as [`crate::Policy`], evaluated in plain Rust on the
-//! host, for acting.
+//! [`HostPolicy`]: the network evaluated in plain Rust on the host, for acting.
 //!
 //! Why a second evaluator: an actor needs only the forward pass, on a few to a few hundred
 //! observations at a time. Without libtorch an actor process starts in milliseconds
@@ -9,7 +8,7 @@
 //! outputs equal libtorch's to float precision.
 
 use crate::arch::{Activation, PolicyArch};
-use crate::network::PolicyError;
+use crate::error::PolicyError;
 
 /// One linear layer, weights stored transposed (`[in][out]`) so the inner loop runs over
 /// contiguous outputs and vectorises.
@@ -188,8 +187,8 @@ impl HostPolicy {
     }
 }
 
-/// What acts in an actor: the host evaluator, or libtorch's network (both read the same
-/// architecture and parameters).
+/// What acts in a collector: the host evaluator here, or libtorch's network in the learner
+/// (both read the same architecture and parameters).
 pub trait ActingPolicy {
     fn arch(&self) -> &PolicyArch;
     /// As [`HostPolicy::infer`].
@@ -216,19 +215,10 @@ impl ActingPolicy for &mut HostPolicy {
     }
 }
 
-impl ActingPolicy for &crate::Policy {
-    fn arch(&self) -> &PolicyArch {
-        crate::Policy::arch(self)
-    }
-    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
-        self.infer_host(obs, n, train, logits_out, values_out)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{InitScheme, Policy};
+    use crate::InitScheme;
 
     #[test]
     fn fast_tanh_matches_libm() {
@@ -240,36 +230,6 @@ mod tests {
         }
         assert!(worst < 1e-6, "max error {worst}");
         assert_eq!(fast_tanh(0.0), 0.0);
-    }
-
-    /// The host evaluator and libtorch's network give the same outputs from the same flat
-    /// parameters, for both architectures and both activations.
-    #[test]
-    fn matches_the_libtorch_network() {
-        for (shared, act) in [(false, Activation::Tanh), (true, Activation::Relu), (false, Activation::Relu), (true, Activation::Tanh)] {
-            let arch = PolicyArch {
-                obs_dim: 4,
-                num_actions: 3,
-                hidden: 16,
-                activation: act,
-                dropout: 0.0,
-                shared_backbone: shared,
-                init: InitScheme::TorchDefault,
-            };
-            tch::manual_seed(5);
-            let torch = Policy::new(&arch, tch::Device::Cpu).unwrap();
-            let mut host = HostPolicy::new(&arch).unwrap();
-            host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
-            let n = 7;
-            let obs: Vec<f32> = (0..n * 4).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21).collect();
-            let (mut lt, mut vt) = (vec![0f32; n * 3], vec![0f32; n]);
-            let (mut lh, mut vh) = (vec![0f32; n * 3], vec![0f32; n]);
-            torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
-            host.infer(&obs, n, false, &mut lh, &mut vh);
-            for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
-                assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{shared} {act:?}: {a} vs {b}");
-            }
-        }
     }
 
     /// Dropout in acting zeroes about p of the hidden units and scales the rest.
@@ -284,10 +244,9 @@ mod tests {
             shared_backbone: false,
             init: InitScheme::TorchDefault,
         };
-        tch::manual_seed(6);
-        let torch = Policy::new(&arch, tch::Device::Cpu).unwrap();
         let mut host = HostPolicy::new(&arch).unwrap();
-        host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
+        let flat: Vec<f32> = (0..arch.num_params()).map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4).collect();
+        host.load_flat(&flat).unwrap();
         let obs = [0.1f32, 0.2, -0.3, 0.4];
         let (mut l0, mut v0) = ([0f32; 2], [0f32; 1]);
         let (mut l1, mut v1) = ([0f32; 2], [0f32; 1]);

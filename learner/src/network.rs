@@ -1,4 +1,5 @@
-//! The actor-critic network on libtorch, with every parameter inside one flat buffer.
+//! The actor-critic network of [`proxima_policy::PolicyArch`] on libtorch, for training,
+//! with every parameter inside one flat buffer.
 //!
 //! Why one flat buffer: the weights broadcast is that buffer as it is (one copy to the host),
 //! and the optimizer, gradient clipping and checkpointing each become a handful of libtorch
@@ -6,18 +7,14 @@
 //! tensor that shares storage with the flat buffer, so an in-place update of the flat buffer
 //! is an update of the network.
 
-use crate::arch::{Activation, InitScheme, ParamInfo, PolicyArch};
+use proxima_policy::{Activation, ActingPolicy, InitScheme, ParamInfo, PolicyArch, PolicyError};
 use tch::{Device, Kind, Tensor};
 
-/// What can go wrong building, loading or running a policy.
+/// What can go wrong with the libtorch network: the policy's own errors, or libtorch's.
 #[derive(Debug, thiserror::Error)]
-pub enum PolicyError {
-    #[error("invalid policy architecture: {0}")]
-    BadArch(String),
-    #[error("weights have {got} parameters but this architecture has {expected}; the learner and actor disagree on the network")]
-    WrongParamCount { expected: usize, got: usize },
-    #[error("weights contain a non-finite value at index {index}")]
-    NonFinite { index: usize },
+pub enum NetworkError {
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
 }
@@ -38,13 +35,13 @@ pub struct Policy {
 impl Policy {
     /// Builds a freshly initialised network. Initialisation draws from libtorch's global
     /// generator, so `tch::manual_seed` before this call makes it repeatable.
-    pub fn new(arch: &PolicyArch, device: Device) -> Result<Self, PolicyError> {
-        arch.validate().map_err(PolicyError::BadArch)?;
+    pub fn new(arch: &PolicyArch, device: Device) -> Result<Self, NetworkError> {
+        arch.validate().map_err(|e| NetworkError::from(PolicyError::BadArch(e)))?;
         let layout = arch.layout();
         let num_params: usize = layout.iter().map(|p| p.len).sum();
         let flat = Tensor::f_zeros([num_params as i64], (Kind::Float, device))?;
         let mut params = Vec::with_capacity(layout.len());
-        tch::no_grad(|| -> Result<(), PolicyError> {
+        tch::no_grad(|| -> Result<(), NetworkError> {
             for (index, info) in layout.iter().enumerate() {
                 let shape: Vec<i64> = info.shape.iter().map(|&d| d as i64).collect();
                 let mut view = flat
@@ -133,7 +130,7 @@ impl Policy {
         train: bool,
         logits_out: &mut [f32],
         values_out: &mut [f32],
-    ) -> Result<(), PolicyError> {
+    ) -> Result<(), NetworkError> {
         let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
         debug_assert_eq!(obs.len(), n * d);
         let _guard = tch::no_grad_guard();
@@ -151,20 +148,17 @@ impl Policy {
     }
 
     /// Copies the parameters, in layout order, into `dst` (`[num_params]`).
-    pub fn pack_into(&self, dst: &mut [f32]) -> Result<(), PolicyError> {
+    pub fn pack_into(&self, dst: &mut [f32]) -> Result<(), NetworkError> {
         let n = self.num_params();
         if dst.len() != n {
-            return Err(PolicyError::WrongParamCount {
-                expected: n,
-                got: dst.len(),
-            });
+            return Err(PolicyError::WrongParamCount { expected: n, got: dst.len() }.into());
         }
         self.flat.f_to_device(Device::Cpu)?.f_copy_data(dst, n)?;
         Ok(())
     }
 
     /// The parameters as a new host vector, in layout order.
-    pub fn to_flat_vec(&self) -> Result<Vec<f32>, PolicyError> {
+    pub fn to_flat_vec(&self) -> Result<Vec<f32>, NetworkError> {
         let mut v = vec![0.0; self.num_params()];
         self.pack_into(&mut v)?;
         Ok(v)
@@ -172,16 +166,13 @@ impl Policy {
 
     /// Replaces every parameter from `src` (`[num_params]`, layout order). Rejects a wrong
     /// length or a non-finite value, leaving the network unchanged.
-    pub fn load_flat(&mut self, src: &[f32]) -> Result<(), PolicyError> {
+    pub fn load_flat(&mut self, src: &[f32]) -> Result<(), NetworkError> {
         let n = self.num_params();
         if src.len() != n {
-            return Err(PolicyError::WrongParamCount {
-                expected: n,
-                got: src.len(),
-            });
+            return Err(PolicyError::WrongParamCount { expected: n, got: src.len() }.into());
         }
         if let Some(index) = src.iter().position(|v| !v.is_finite()) {
-            return Err(PolicyError::NonFinite { index });
+            return Err(PolicyError::NonFinite { index }.into());
         }
         let t = Tensor::f_from_slice(src)?.f_to_device(self.device)?;
         tch::no_grad(|| self.flat.f_copy_(&t))?;
@@ -195,7 +186,7 @@ fn init_param(
     layout: &[ParamInfo],
     index: usize,
     view: &mut Tensor,
-) -> Result<(), PolicyError> {
+) -> Result<(), NetworkError> {
     let info = &layout[index];
     let is_weight = info.name.ends_with(".weight");
     match arch.init {
@@ -238,6 +229,23 @@ fn init_param(
         }
     }
     Ok(())
+}
+
+/// The libtorch device of a configured [`DeviceSpec`](crate::config::DeviceSpec).
+pub fn torch_device(spec: crate::config::DeviceSpec) -> Device {
+    match spec {
+        crate::config::DeviceSpec::Cpu => Device::Cpu,
+        crate::config::DeviceSpec::Cuda(i) => Device::Cuda(i),
+    }
+}
+
+impl ActingPolicy for &Policy {
+    fn arch(&self) -> &PolicyArch {
+        Policy::arch(self)
+    }
+    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
+        self.infer_host(obs, n, train, logits_out, values_out).map_err(|e| PolicyError::Backend(e.to_string()))
+    }
 }
 
 #[cfg(test)]
@@ -300,13 +308,13 @@ mod tests {
         let n = p.num_params();
         assert!(matches!(
             p.load_flat(&vec![0.0; n - 1]),
-            Err(PolicyError::WrongParamCount { .. })
+            Err(NetworkError::Policy(PolicyError::WrongParamCount { .. }))
         ));
         let mut bad = vec![0.0; n];
         bad[7] = f32::NAN;
         assert!(matches!(
             p.load_flat(&bad),
-            Err(PolicyError::NonFinite { index: 7 })
+            Err(NetworkError::Policy(PolicyError::NonFinite { index: 7 }))
         ));
     }
 
@@ -357,4 +365,34 @@ mod tests {
         assert_eq!(logits.abs().sum(Kind::Float).double_value(&[]), 0.0);
         assert_eq!(values.abs().sum(Kind::Float).double_value(&[]), 0.0);
     }
+    /// The host evaluator and libtorch's network give the same outputs from the same flat
+    /// parameters, for both architectures and both activations.
+    #[test]
+    fn matches_the_libtorch_network() {
+        for (shared, act) in [(false, Activation::Tanh), (true, Activation::Relu), (false, Activation::Relu), (true, Activation::Tanh)] {
+            let arch = PolicyArch {
+                obs_dim: 4,
+                num_actions: 3,
+                hidden: 16,
+                activation: act,
+                dropout: 0.0,
+                shared_backbone: shared,
+                init: InitScheme::TorchDefault,
+            };
+            tch::manual_seed(5);
+            let torch = Policy::new(&arch, Device::Cpu).unwrap();
+            let mut host = proxima_policy::HostPolicy::new(&arch).unwrap();
+            host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
+            let n = 7;
+            let obs: Vec<f32> = (0..n * 4).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21).collect();
+            let (mut lt, mut vt) = (vec![0f32; n * 3], vec![0f32; n]);
+            let (mut lh, mut vh) = (vec![0f32; n * 3], vec![0f32; n]);
+            torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
+            host.infer(&obs, n, false, &mut lh, &mut vh);
+            for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
+                assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{shared} {act:?}: {a} vs {b}");
+            }
+        }
+    }
+
 }

@@ -1,4 +1,13 @@
-//! Every hyperparameter of a training run in one type, [`PpoConfig`], with two presets.
+//! The configuration of a training run: every hyperparameter in one type, [`PpoConfig`],
+//! with two presets, TOML and flag overrides, and validation. libtorch-free, so `launch`
+//! checks a configuration without loading libtorch.
+//!
+//! # Layout
+//! - [`PpoConfig`], [`PpoOverrides`], [`effective_config`]: the configuration and how it is built.
+//! - the option enums ([`AdvantageKind`], [`ValueLossKind`], [`Reduction`], [`AdvantageNorm`],
+//!   [`SolvedCriterion`], [`Preset`]) and [`DeviceSpec`].
+//! - [`files`]: the names of the files of a run directory.
+//!
 //!
 //! The list of fields is written once, in [`define_config!`]: each field's one-line doc is
 //! both its documentation and its `--help` text; the macro also generates
@@ -150,6 +159,8 @@ define_config! {
     eval_episodes: u32,
     /// Updates between evaluations
     eval_interval: u32,
+    /// Stop an evaluation once the threshold is out of reach (faster; its mean is then not recorded)
+    eval_early_stop: bool,
     /// Window of the rolling means of train and test returns (the tutorial's N_TRIALS)
     n_trials: u32,
     /// Stop after this many updates (0 = no limit; the tutorial's MAX_EPISODES with one episode per update)
@@ -217,6 +228,7 @@ impl PpoConfig {
             solved_criterion: SolvedCriterion::RollingTestMean,
             eval_episodes: 1,
             eval_interval: 1,
+            eval_early_stop: false,
             n_trials: 100,
             max_updates: 500,
             max_env_steps: 0,
@@ -262,6 +274,7 @@ impl PpoConfig {
             solved_criterion: SolvedCriterion::GreedyMean,
             eval_episodes: 100,
             eval_interval: 1,
+            eval_early_stop: true,
             max_updates: 0,
             max_env_steps: 100_000,
             max_seconds: 0.0,
@@ -472,17 +485,39 @@ pub fn effective_config(
     Ok(cfg)
 }
 
+/// Where the learner's network lives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeviceSpec {
+    Cpu,
+    /// CUDA device index.
+    Cuda(usize),
+}
+
 /// Parses `cpu`, `cuda` or `cuda:N`.
-pub fn parse_device(s: &str) -> Result<tch::Device, String> {
+pub fn parse_device(s: &str) -> Result<DeviceSpec, String> {
     match s {
-        "cpu" => Ok(tch::Device::Cpu),
-        "cuda" => Ok(tch::Device::Cuda(0)),
+        "cpu" => Ok(DeviceSpec::Cpu),
+        "cuda" => Ok(DeviceSpec::Cuda(0)),
         _ => s
             .strip_prefix("cuda:")
             .and_then(|n| n.parse::<usize>().ok())
-            .map(tch::Device::Cuda)
+            .map(DeviceSpec::Cuda)
             .ok_or_else(|| format!("device '{s}' is not cpu, cuda or cuda:N")),
     }
+}
+
+/// The files of a run directory.
+pub mod files {
+    /// The effective configuration (TOML).
+    pub const CONFIG_FILE: &str = "config.toml";
+    /// One row per update.
+    pub const METRICS_FILE: &str = "metrics.csv";
+    /// The machine-readable result.
+    pub const SUMMARY_FILE: &str = "summary.json";
+    /// The last checkpoint (a folder).
+    pub const CHECKPOINT_DIR: &str = "checkpoint";
+    /// The counters inside the checkpoint folder.
+    pub const STATE_FILE: &str = "state.json";
 }
 
 #[cfg(test)]
