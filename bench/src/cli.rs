@@ -1,0 +1,111 @@
+//! The command line: section selection, sizes, output file, and the hidden subcommands the
+//! benchmark starts itself with.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// One part of the benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Section {
+    /// Time to solved of the real `launch` command over several seeds.
+    Time,
+    /// Environment steps/s of one actor's collection loop, in-process and 2 processes.
+    Actor,
+    /// Samples/s through the PPO update, proxima beside a plain tch reference.
+    Learner,
+    /// Rollout and weights latency and bandwidth over iceoryx2.
+    Transport,
+}
+
+impl Section {
+    /// Every section, in the order they run and print.
+    pub const ALL: [Section; 4] = [
+        Section::Time,
+        Section::Actor,
+        Section::Learner,
+        Section::Transport,
+    ];
+}
+
+/// proxima's benchmarks: time to solved, actor and learner throughput, transport latency.
+/// Prints one table and writes it as JSON.
+#[derive(Debug, Parser)]
+#[command(name = "proxima-bench", version)]
+pub struct Cli {
+    /// Sections to run, comma-separated (default: all): time, actor, learner, transport
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<Section>,
+    /// Seeds of the time-to-solved runs (1..=N, each with --actors 2 and --actors 1)
+    #[arg(long, default_value_t = 10)]
+    pub seeds: u32,
+    /// Where to write the JSON results
+    #[arg(long, default_value = "bench-results.json")]
+    pub out: PathBuf,
+    /// Repeats of each throughput measurement (the table shows their median, min, max)
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Seconds of one throughput repeat (at least)
+    #[arg(long, default_value_t = 0.5)]
+    pub seconds: f64,
+    /// libtorch threads of every benchmark process (proxima's processes use 1)
+    #[arg(long, default_value_t = 1, global = true)]
+    pub torch_threads: i32,
+    /// The launch binary of the time-to-solved runs (default: next to this binary)
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Tiny sizes, to check that everything runs (numbers not meaningful)
+    #[arg(long)]
+    pub quick: bool,
+    #[command(subcommand)]
+    pub worker: Option<Worker>,
+}
+
+/// Processes the benchmark starts itself with (hidden from --help).
+#[derive(Debug, Subcommand)]
+pub enum Worker {
+    /// One process of the multi-process actor throughput case.
+    #[command(hide = true)]
+    ActorWorker {
+        #[arg(long)]
+        acting: crate::actor::Acting,
+        #[arg(long)]
+        envs: usize,
+        #[arg(long)]
+        steps: usize,
+        #[arg(long)]
+        repeats: usize,
+        #[arg(long)]
+        seconds: f64,
+        #[arg(long)]
+        seed: u64,
+        /// CLOCK_MONOTONIC ns at which to start measuring.
+        #[arg(long)]
+        start_at_ns: u64,
+    },
+    /// The rollout publisher of a transport measurement.
+    #[command(hide = true)]
+    RolloutPub {
+        #[arg(long)]
+        run: String,
+        #[arg(long)]
+        steps: u32,
+        #[arg(long)]
+        envs: u32,
+        #[arg(long)]
+        count: usize,
+        #[arg(long)]
+        interval_us: u64,
+        #[arg(long)]
+        send_timeout_ms: u64,
+    },
+    /// One weights subscriber of a broadcast measurement.
+    #[command(hide = true)]
+    WeightsSub {
+        #[arg(long)]
+        run: String,
+        #[arg(long)]
+        index: usize,
+        #[arg(long)]
+        params: usize,
+    },
+}

@@ -1,0 +1,239 @@
+//! `proxima-bench`: proxima's benchmarks in one command, printing one table and writing it
+//! as JSON (`./run bench`, README "Performance").
+//!
+//! # Layout
+//! - [`cli`]: [`cli::Cli`], the flags (`--only`, `--seeds`, `--out`, ...) and the hidden
+//!   subcommands ([`cli::Worker`]) the benchmark starts itself with.
+//! - [`time_to_solved`]: the real `launch --actors N` over seeds: command seconds, learner
+//!   seconds, env steps, updates, solve rate.
+//! - [`actor`]: env steps/s of `Collector::collect` for several E, in-process and in 2 OS
+//!   processes at once.
+//! - [`learner`]: samples/s through `PpoUpdater::update` per minibatch size, beside
+//!   [`reference`].
+//! - [`reference`]: [`reference::ReferencePpo`], the same PPO update written with tch's
+//!   `nn::Linear`, `nn::Adam` and `clip_grad_norm` (what the learner benchmark compares to).
+//! - [`transport`]: rollout publish-to-receive latency and bandwidth, weights broadcast
+//!   latency to N subscribers, over the run's real iceoryx2 services.
+//! - [`report`]: [`report::Row`] and [`report::Report`], the one table as text and JSON.
+//! - [`machine`]: [`machine::Machine`], the machine line (nproc, CPU model, memory, kernel).
+//! - [`stats`]: median, percentiles, and CLOCK_MONOTONIC shared by all benchmark processes.
+//!
+//! Benchmarks never run under `cargo test`; `tests/smoke.rs` runs the binary once with
+//! `--quick` sizes to check that every section works.
+
+pub mod actor;
+pub mod cli;
+pub mod learner;
+pub mod machine;
+pub mod reference;
+pub mod report;
+pub mod stats;
+pub mod time_to_solved;
+pub mod transport;
+
+use anyhow::{Context, Result};
+use cli::{Cli, Section, Worker};
+use report::Report;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot find proxima-bench's own executable")?;
+    Ok(exe
+        .parent()
+        .map(|d| d.join(name))
+        .unwrap_or_else(|| PathBuf::from(name)))
+}
+
+/// Runs a hidden worker subcommand.
+fn run_worker(w: Worker) -> Result<()> {
+    match w {
+        Worker::ActorWorker {
+            acting,
+            envs,
+            steps,
+            repeats,
+            seconds,
+            seed,
+            start_at_ns,
+        } => actor::worker_main(acting, envs, steps, repeats, seconds, seed, start_at_ns),
+        Worker::RolloutPub {
+            run,
+            steps,
+            envs,
+            count,
+            interval_us,
+            send_timeout_ms,
+        } => transport::rollout_pub_main(&run, steps, envs, count, interval_us, send_timeout_ms),
+        Worker::WeightsSub { run, index, params } => {
+            transport::weights_sub_main(&run, index, params)
+        }
+    }
+}
+
+/// The whole benchmark (or a worker): what `main` calls.
+pub fn run(cli: Cli) -> Result<()> {
+    tch::set_num_threads(cli.torch_threads.max(1));
+    if let Some(w) = cli.worker {
+        return run_worker(w);
+    }
+    let started = Instant::now();
+    let started_unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let sections: Vec<Section> = if cli.only.is_empty() {
+        Section::ALL.to_vec()
+    } else {
+        Section::ALL
+            .into_iter()
+            .filter(|s| cli.only.contains(s))
+            .collect()
+    };
+    let machine = machine::Machine::detect(cli.torch_threads.max(1));
+    let progress = |m: &str| eprintln!("proxima-bench: {m}");
+    progress(&machine.line());
+    let self_exe = std::env::current_exe().context("cannot find proxima-bench's own executable")?;
+    let (repeats, seconds) = if cli.quick {
+        (cli.repeats.min(2), cli.seconds.min(0.05))
+    } else {
+        (cli.repeats.max(1), cli.seconds)
+    };
+    let mut rows = Vec::new();
+    let mut notes = Vec::new();
+    for section in sections {
+        match section {
+            Section::Time => {
+                let launch = match &cli.launch {
+                    Some(p) => p.clone(),
+                    None => sibling("launch")?,
+                };
+                let opts = time_to_solved::TimeOptions {
+                    launch: launch.clone(),
+                    seeds: if cli.quick {
+                        cli.seeds.min(1)
+                    } else {
+                        cli.seeds
+                    },
+                    actor_counts: vec![2, 1],
+                    // Quick: a short budget, so the check takes seconds whatever the seed does.
+                    extra_args: if cli.quick {
+                        vec!["--max-updates".into(), "3".into()]
+                    } else {
+                        Vec::new()
+                    },
+                    work_dir: std::env::temp_dir()
+                        .join(format!("proxima-bench-{}", std::process::id())),
+                    run_timeout: Duration::from_secs(600),
+                };
+                let (r, _) = time_to_solved::run(&opts, &progress)?;
+                rows.extend(r);
+                for name in ["launch", "learner", "actor"] {
+                    let binary = launch.with_file_name(name);
+                    if binary.is_file() {
+                        let starts =
+                            time_to_solved::process_start_seconds(&binary, repeats.max(3))?;
+                        rows.push(report::Row::from_samples(
+                            "time",
+                            format!("{name} --version"),
+                            "process start to exit",
+                            "s",
+                            starts,
+                        ));
+                    }
+                }
+                notes.push(format!(
+                    "time: `launch --actors A --quiet --seed S --run-dir <tmp>` for S = 1..{}, actor counts alternating; \
+                     command wall time = spawn to exit; learner wall_seconds (learner's clock, from its start: waiting for actors, \
+                     training, evaluations, to the end), env steps, updates from summary.json; first update done = first \
+                     metrics.csv row on the learner's clock; outside learner clock = command − wall_seconds (process \
+                     starts before it, shutdown after it); `X --version` = bare process start of each binary.",
+                    opts.seeds
+                ));
+            }
+            Section::Actor => {
+                let opts = actor::ActorBenchOptions {
+                    envs: if cli.quick {
+                        vec![1, 8]
+                    } else {
+                        vec![1, 8, 32, 128, 512]
+                    },
+                    num_steps: 64,
+                    repeats,
+                    seconds,
+                    processes: 2,
+                    self_exe: self_exe.clone(),
+                    torch_threads: cli.torch_threads.max(1),
+                };
+                rows.extend(actor::run(&opts, &progress)?);
+                notes.push(format!(
+                    "actor: Collector::collect of T = 64 steps × E envs into an OwnedRollout (fast preset network evaluated by \
+                     HostPolicy as in the actor process, or by the learner's libtorch Policy; batched inference, sampling), \
+                     {repeats} repeats of ≥ {seconds} s; 2 processes: this binary twice at once (HostPolicy), per-repeat \
+                     rates summed."
+                ));
+            }
+            Section::Learner => {
+                let opts = learner::LearnerBenchOptions {
+                    minibatches: if cli.quick {
+                        vec![256, 1024]
+                    } else {
+                        vec![64, 128, 256, 512, 1024]
+                    },
+                    samples: if cli.quick { 1024 } else { 4096 },
+                    epochs: 4,
+                    repeats,
+                    seconds,
+                };
+                rows.extend(learner::run(&opts, &progress)?);
+                notes.push(format!(
+                    "learner: PpoUpdater::update on a synthetic batch of {} samples, {} epochs, fast preset; samples/s = \
+                     epochs × samples / s; reference = the same update with tch nn::Linear + nn::Adam + clip_grad_norm \
+                     (bench/src/reference.rs), alternating order, ratio = median of per-repeat ratios.",
+                    opts.samples, opts.epochs
+                ));
+            }
+            Section::Transport => {
+                let opts = transport::TransportOptions {
+                    self_exe: self_exe.clone(),
+                    rollout_sizes: vec![(64, 8), (128, 64)],
+                    latency_messages: if cli.quick { 60 } else { 2000 },
+                    interval_us: 1000,
+                    bandwidth_bytes: if cli.quick { 1 << 20 } else { 256 << 20 },
+                    bandwidth_repeats: if cli.quick { 1 } else { 3 },
+                    weights_subscribers: vec![1, 2, 4],
+                    weights_messages: if cli.quick { 60 } else { 1000 },
+                    num_params: proxima_learner::PpoConfig::fast()
+                        .policy_arch(transport::OBS_DIM as usize, 2)
+                        .num_params(),
+                };
+                rows.extend(transport::run(&opts, &progress)?);
+                notes.push(
+                    "transport: separate processes over the run's iceoryx2 services; rollout: header.seq carries CLOCK_MONOTONIC ns \
+                     stamped just before send(), latency = after RolloutSubscriber::receive (validated) − stamp, one rollout \
+                     per ms; bandwidth = back to back (send waits for queue room); weights: version = CLOCK_MONOTONIC ns \
+                     at publish, latency = after receive_newer in each subscriber process − version."
+                        .to_string(),
+                );
+            }
+        }
+    }
+    let command = std::iter::once("proxima-bench".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let report = Report {
+        machine,
+        command,
+        started_unix,
+        total_seconds: started.elapsed().as_secs_f64(),
+        loadavg_end: machine::loadavg(),
+        rows,
+        notes,
+    };
+    print!("{}", report.to_text());
+    std::fs::write(&cli.out, report.to_json())
+        .with_context(|| format!("writing {}", cli.out.display()))?;
+    eprintln!("proxima-bench: wrote {}", cli.out.display());
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! Runs the benchmark binary once with `--quick` sizes: every section works, the JSON has
+//! its rows, and no shared-memory file of a benchmark run is left behind. Not a timed test:
+//! the numbers are not checked.
+//!
+//! The time section starts `target/release/launch` (build the binaries first:
+//! `cargo build --release --workspace --bins`; `./run test` does); it fails, not skips,
+//! when launch is missing.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bench() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_proxima-bench"))
+}
+
+#[test]
+fn every_section_runs_once_with_tiny_sizes() {
+    let out = std::env::temp_dir().join(format!("proxima-bench-smoke-{}.json", std::process::id()));
+    let launch = bench().with_file_name("launch");
+    assert!(
+        launch.is_file(),
+        "{} is missing: build the binaries first (cargo build --release --workspace --bins)",
+        launch.display()
+    );
+    let child = Command::new(bench())
+        .args(["--quick", "--seeds", "1", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let output = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "proxima-bench failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("machine: nproc"), "{stdout}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&out);
+    let rows = json["rows"].as_array().unwrap();
+    for section in ["time", "actor", "learner", "transport"] {
+        assert!(
+            rows.iter().any(|r| r["section"] == section),
+            "no {section} rows in {json}"
+        );
+    }
+    assert!(json["machine"]["nproc"].as_u64().unwrap() >= 1);
+    // Transport runs are named bench-<pid>-<k>, k counting from 0.
+    for k in 0..32 {
+        let run = format!("bench-{pid}-{k}");
+        let left = proxima_protocol::leftover_files(&run);
+        assert!(left.is_empty(), "{run} left {left:?}");
+    }
+}
+
+#[test]
+fn sections_are_selectable() {
+    let out = std::env::temp_dir().join(format!("proxima-bench-only-{}.json", std::process::id()));
+    let output = Command::new(bench())
+        .args(["--quick", "--only", "learner", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{output:?}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&out);
+    let rows = json["rows"].as_array().unwrap();
+    assert!(!rows.is_empty());
+    assert!(rows.iter().all(|r| r["section"] == "learner"), "{json}");
+
+    let bad = Command::new(bench())
+        .args(["--only", "nope"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+}
