@@ -7,6 +7,7 @@ use crate::batch::{build_episode_batch, build_gae_batch, Segment};
 use crate::checkpoint::{self, TrainingState};
 use crate::config::{parse_device, AdvantageKind, PpoConfig, SolvedCriterion};
 use crate::evaluate::evaluate_greedy;
+use crate::network::Policy;
 use crate::optim::annealed_lr;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
@@ -14,7 +15,6 @@ use crate::update::PpoUpdater;
 use anyhow::{Context, Result};
 use proxima_actor::collect::{Collector, OwnedEpisode};
 use proxima_actor::{actor_seed, OwnedRollout};
-use crate::network::Policy;
 use std::path::Path;
 
 /// Seed of the `k`-th evaluation's first episode: far from every training seed, fresh each time.
@@ -35,7 +35,8 @@ pub fn train_in_process(
     resume: bool,
 ) -> Result<Summary> {
     cfg.validate().map_err(anyhow::Error::msg)?;
-    let device = crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
+    let device =
+        crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
     tch::manual_seed(cfg.seed as i64);
     let spec = proxima_envs::make(&cfg.env_id)?.spec().clone();
     let (obs_dim, num_actions) = (
@@ -58,7 +59,8 @@ pub fn train_in_process(
     }
     let resumed = match (resume, run_dir) {
         (true, Some(dir)) => {
-            let loaded = checkpoint::prepare_resume(dir).with_context(|| format!("cannot resume from {}", dir.display()))?;
+            let loaded = checkpoint::prepare_resume(dir)
+                .with_context(|| format!("cannot resume from {}", dir.display()))?;
             checkpoint::restore_updater(&mut updater, &loaded)?;
             Some(loaded)
         }
@@ -102,24 +104,7 @@ pub fn train_in_process(
                 }
                 let segments: Vec<Segment<'_>> = rollouts.iter().map(|r| r.segment()).collect();
                 let batch = build_gae_batch(&updater.policy, &segments, cfg)?;
-                let lr = if cfg.anneal_lr {
-                    annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
-                } else {
-                    cfg.learning_rate
-                };
-                let metrics = updater.update(&batch, cfg, lr);
-                if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
-                    let eval = evaluate_greedy(
-                        &updater.policy,
-                        &cfg.env_id,
-                        cfg.eval_episodes as usize,
-                        eval_seed(cfg.seed, log.test_returns.len() as u64),
-                        (cfg.eval_early_stop && cfg.solved_criterion == SolvedCriterion::GreedyMean)
-                            .then_some(cfg.reward_threshold),
-                    )
-                    .map_err(anyhow::Error::msg)?;
-                    log.add_eval(eval);
-                }
+                let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()))?;
                 log.add_update(metrics, 0.0, 0, 0)?;
                 if let Some(r) = log.stop_reason() {
                     break r;
@@ -144,23 +129,7 @@ pub fn train_in_process(
                 log.env_steps += episode.len() as u64;
                 log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
                 let batch = build_episode_batch(&updater.policy, &episode.segment(obs_dim), cfg)?;
-                let lr = if cfg.anneal_lr {
-                    annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
-                } else {
-                    cfg.learning_rate
-                };
-                let metrics = updater.update(&batch, cfg, lr);
-                if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
-                    let eval = evaluate_greedy(
-                        &updater.policy,
-                        &cfg.env_id,
-                        cfg.eval_episodes as usize,
-                        eval_seed(cfg.seed, log.test_returns.len() as u64),
-                        None,
-                    )
-                    .map_err(anyhow::Error::msg)?;
-                    log.add_eval(eval);
-                }
+                let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()))?;
                 log.add_update(metrics, 0.0, 0, 0)?;
                 if let Some(r) = log.stop_reason() {
                     break r;
@@ -192,7 +161,44 @@ pub fn train_in_process(
     Ok(summary)
 }
 
-fn maybe_checkpoint(
+/// One update on `batch` and what follows it in every way of training: the learning rate
+/// of the schedule, the epochs, `after_update` (the learner publishes the new weights
+/// there), and an evaluation when one is due (recorded in `log`). The caller records the
+/// metrics with its own lag and rejection counts.
+pub fn train_on_batch(
+    cfg: &PpoConfig,
+    updater: &mut PpoUpdater,
+    log: &mut RunLog,
+    batch: &crate::batch::Batch,
+    after_update: impl FnOnce(&PpoUpdater) -> Result<()>,
+) -> Result<crate::update::UpdateMetrics> {
+    let lr = if cfg.anneal_lr {
+        annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
+    } else {
+        cfg.learning_rate
+    };
+    let metrics = updater.update(batch, cfg, lr);
+    after_update(updater)?;
+    if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
+        let give_up_below = (cfg.eval_early_stop
+            && cfg.solved_criterion == SolvedCriterion::GreedyMean)
+            .then_some(cfg.reward_threshold);
+        let seed = eval_seed(cfg.seed, log.test_returns.len() as u64);
+        let eval = evaluate_greedy(
+            &updater.policy,
+            &cfg.env_id,
+            cfg.eval_episodes as usize,
+            seed,
+            give_up_below,
+        )
+        .map_err(anyhow::Error::msg)?;
+        log.add_eval(eval);
+    }
+    Ok(metrics)
+}
+
+/// Writes a checkpoint into `run_dir` when `checkpoint_interval` updates have passed.
+pub fn maybe_checkpoint(
     cfg: &PpoConfig,
     run_dir: Option<&Path>,
     updater: &PpoUpdater,

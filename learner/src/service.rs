@@ -4,15 +4,13 @@
 
 use crate::batch::{BatchBuilder, Segment};
 use crate::checkpoint;
-use crate::config::{parse_device, PpoConfig, SolvedCriterion};
-use crate::evaluate::evaluate_greedy;
-use crate::local::{eval_seed, training_state};
-use crate::optim::annealed_lr;
+use crate::config::{parse_device, PpoConfig};
+use crate::local::{maybe_checkpoint, train_on_batch, training_state};
+use crate::network::Policy;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
 use crate::update::PpoUpdater;
 use anyhow::{Context, Result};
-use crate::network::Policy;
 use proxima_protocol::{
     open_node, shutdown, unix_ms_now, ControlPublisher, Received, RejectionCounts,
     RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidationContext,
@@ -47,7 +45,8 @@ pub fn segments_per_version(cfg: &PpoConfig, num_actors: u32) -> u32 {
 
 /// Runs the learner of a distributed run to its end.
 pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
-    let device = crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
+    let device =
+        crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
     let learner_start = unix_ms_now();
     let node = open_node(&opts.run, "learner")?;
     let env = proxima_envs::make(&cfg.env_id)?;
@@ -82,7 +81,10 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     if let Some(l) = &resumed {
         log.restore(&l.state);
         if !opts.quiet {
-            println!("learner: resuming at update {}, {} environment steps", l.state.updates, l.state.env_steps);
+            println!(
+                "learner: resuming at update {}, {} environment steps",
+                l.state.updates, l.state.env_steps
+            );
         }
     }
 
@@ -220,27 +222,12 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
         }
         let segments = builder.segments();
         let batch = builder.finish(obs_dim, device)?;
-        let lr = if cfg.anneal_lr {
-            annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
-        } else {
-            cfg.learning_rate
-        };
-        let metrics = updater.update(&batch, cfg, lr);
         version += 1;
-        updater.policy.pack_into(&mut host_weights)?;
-        weights_pub.publish(version, &host_weights)?;
-        if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
-            let eval = evaluate_greedy(
-                &updater.policy,
-                &cfg.env_id,
-                cfg.eval_episodes as usize,
-                eval_seed(cfg.seed, log.test_returns.len() as u64),
-                (cfg.eval_early_stop && cfg.solved_criterion == SolvedCriterion::GreedyMean)
-                    .then_some(cfg.reward_threshold),
-            )
-            .map_err(anyhow::Error::msg)?;
-            log.add_eval(eval);
-        }
+        let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |u| {
+            u.policy.pack_into(&mut host_weights)?;
+            weights_pub.publish(version, &host_weights)?;
+            Ok(())
+        })?;
         log.add_update(
             metrics,
             lag_sum as f64 / segments.max(1) as f64,
@@ -250,15 +237,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
         if let Some(r) = log.stop_reason() {
             break r;
         }
-        if cfg.checkpoint_interval > 0 && log.updates % cfg.checkpoint_interval as u64 == 0 {
-            checkpoint::save(
-                &opts.run_dir,
-                &cfg.env_id,
-                &updater.policy,
-                &updater.adam,
-                &training_state(cfg, &updater, &log),
-            )?;
-        }
+        maybe_checkpoint(cfg, Some(&opts.run_dir), &updater, &log)?;
     };
     // Tell the actors first, so they stop stepping while the checkpoint is written.
     control.send_stop(0)?;
