@@ -186,7 +186,8 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorExit> {
                 continue;
             }
             let mut loan = publisher.loan_full()?;
-            collector.collect(&mut policy,
+            collector.collect(
+                &mut policy,
                 layout.num_steps() as usize,
                 &mut loan.sections_mut(),
             )?;

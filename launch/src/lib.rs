@@ -154,7 +154,11 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         }
     };
     if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
-        eprintln!("launch: error: --actors must be in 1..={}, got {}", proxima_protocol::MAX_ACTORS, args.actors);
+        eprintln!(
+            "launch: error: --actors must be in 1..={}, got {}",
+            proxima_protocol::MAX_ACTORS,
+            args.actors
+        );
         return Ok(exit_code::USAGE);
     }
     let run = args.run.clone().unwrap_or_else(fresh_run_name);
@@ -162,14 +166,25 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         eprintln!("launch: error: {e}");
         return Ok(exit_code::USAGE);
     }
-    let run_dir = args.resume.clone().or_else(|| args.run_dir.clone()).unwrap_or_else(|| PathBuf::from("runs").join(&run));
-    let checkpoint_state = run_dir.join(proxima_config::files::CHECKPOINT_DIR).join("state.json");
+    let run_dir = args
+        .resume
+        .clone()
+        .or_else(|| args.run_dir.clone())
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    let checkpoint_state = run_dir
+        .join(proxima_config::files::CHECKPOINT_DIR)
+        .join("state.json");
     if let Some(dir) = &args.resume {
         if !checkpoint_state.exists() {
-            eprintln!("launch: error: {} has no checkpoint to resume from (no checkpoint/state.json)", dir.display());
+            eprintln!(
+                "launch: error: {} has no checkpoint to resume from (no checkpoint/state.json)",
+                dir.display()
+            );
             return Ok(exit_code::USAGE);
         }
-    } else if run_dir.join(proxima_config::files::SUMMARY_FILE).exists() || checkpoint_state.exists() {
+    } else if run_dir.join(proxima_config::files::SUMMARY_FILE).exists()
+        || checkpoint_state.exists()
+    {
         eprintln!(
             "launch: error: {} already holds a run; continue it with --resume {} or choose another --run-dir",
             run_dir.display(),
@@ -182,24 +197,42 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
 
     shutdown::install();
     proxima_protocol::claim_run(&run).with_context(|| format!("cannot start run '{run}'"))?;
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
     let config_path = run_dir.join("config.toml");
     proxima_policy::checkpoint::atomic_write(&config_path, cfg.to_toml().as_bytes())
         .with_context(|| format!("cannot write {}", config_path.display()))?;
     let in_process = cfg.advantage == AdvantageKind::EpisodeReturns;
     if !args.quiet {
-        let what = if args.resume.is_some() { "resuming run" } else { "run" };
+        let what = if args.resume.is_some() {
+            "resuming run"
+        } else {
+            "run"
+        };
         if in_process {
             println!("launch: {what} '{run}' in {} (the tutorial's one-episode updates run inside the learner; no actors)", run_dir.display());
         } else {
-            let mode = if cfg.synchronous { "synchronous" } else { "asynchronous" };
-            println!("launch: {what} '{run}' in {}, {} actors, {mode} mode", run_dir.display(), args.actors);
+            let mode = if cfg.synchronous {
+                "synchronous"
+            } else {
+                "asynchronous"
+            };
+            println!(
+                "launch: {what} '{run}' in {}, {} actors, {mode} mode",
+                run_dir.display(),
+                args.actors
+            );
         }
     }
 
     let learner_cmd = |resume: bool| {
         let mut c = Command::new(&learner_bin);
-        c.arg("--run").arg(&run).arg("--run-dir").arg(&run_dir).arg("--actors").arg(args.actors.to_string());
+        c.arg("--run")
+            .arg(&run)
+            .arg("--run-dir")
+            .arg(&run_dir)
+            .arg("--actors")
+            .arg(args.actors.to_string());
         c.arg("--config").arg(&config_path);
         if in_process {
             c.arg("--in-process");
@@ -214,7 +247,10 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     };
     let actor_cmd = |id: u32| {
         let mut c = Command::new(&actor_bin);
-        c.arg("--run").arg(&run).arg("--actor-id").arg(id.to_string());
+        c.arg("--run")
+            .arg(&run)
+            .arg("--actor-id")
+            .arg(id.to_string());
         if args.quiet {
             c.arg("--quiet");
         }
@@ -226,7 +262,12 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     let mut actors: Vec<ActorSlot> = Vec::new();
     if !in_process {
         for id in 0..args.actors {
-            actors.push(ActorSlot { id, child: Some(spawn(actor_cmd(id))?), restarts: 0, restart_at: None });
+            actors.push(ActorSlot {
+                id,
+                child: Some(spawn(actor_cmd(id))?),
+                restarts: 0,
+                restart_at: None,
+            });
         }
     }
 
@@ -240,7 +281,10 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         if shutdown::requested() && forwarded_at.is_none() {
             forwarded_at = Some(now);
             learner_restart_at = None;
-            for c in learner.iter().chain(actors.iter().filter_map(|a| a.child.as_ref())) {
+            for c in learner
+                .iter()
+                .chain(actors.iter().filter_map(|a| a.child.as_ref()))
+            {
                 signal(c, libc::SIGTERM);
             }
         }
@@ -248,7 +292,10 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
             || forwarded_at.is_some_and(|t| now.duration_since(t) > Duration::from_millis(1800))
             || learner_done_at.is_some_and(|t| now.duration_since(t) > Duration::from_secs(3));
         if force {
-            for c in learner.iter().chain(actors.iter().filter_map(|a| a.child.as_ref())) {
+            for c in learner
+                .iter()
+                .chain(actors.iter().filter_map(|a| a.child.as_ref()))
+            {
                 signal(c, libc::SIGKILL);
             }
         }
@@ -258,14 +305,22 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                 // A learner that died (not one that finished or was stopped) is restarted
                 // from its last checkpoint; the actors keep running and follow it.
                 let crashed = status.code().is_none_or(|c| c == exit_code::FAILED);
-                if crashed && forwarded_at.is_none() && !gave_up && learner_restarts < args.max_learner_restarts {
+                if crashed
+                    && forwarded_at.is_none()
+                    && !gave_up
+                    && learner_restarts < args.max_learner_restarts
+                {
                     learner_restarts += 1;
                     let backoff = Duration::from_millis(200u64 << learner_restarts.min(5));
                     eprintln!("launch: the learner ended ({}); restarting it from its last checkpoint in {backoff:?}", describe(status));
                     learner_restart_at = Some(now + backoff);
                 } else {
                     if crashed && forwarded_at.is_none() && !gave_up {
-                        eprintln!("launch: the learner failed {} times (last: {}); giving up on the run", learner_restarts + 1, describe(status));
+                        eprintln!(
+                            "launch: the learner failed {} times (last: {}); giving up on the run",
+                            learner_restarts + 1,
+                            describe(status)
+                        );
                     }
                     learner_status = Some(status);
                     learner_done_at = Some(now);
@@ -298,7 +353,11 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                             learner_restart_at = None;
                         } else {
                             let backoff = Duration::from_millis(100u64 << slot.restarts.min(6));
-                            eprintln!("launch: actor {} ended ({}); restarting it in {backoff:?}", slot.id, describe(status));
+                            eprintln!(
+                                "launch: actor {} ended ({}); restarting it in {backoff:?}",
+                                slot.id,
+                                describe(status)
+                            );
                             slot.restarts += 1;
                             slot.restart_at = Some(now + backoff);
                         }
@@ -313,19 +372,28 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                 }
             }
         }
-        if learner.is_none() && learner_restart_at.is_none() && actors.iter().all(|a| a.child.is_none() && a.restart_at.is_none()) {
+        if learner.is_none()
+            && learner_restart_at.is_none()
+            && actors
+                .iter()
+                .all(|a| a.child.is_none() && a.restart_at.is_none())
+        {
             break;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
     // Every process of the run has been reaped: nothing of it may stay in shared memory.
-    proxima_protocol::remove_run_files(&run).with_context(|| format!("removing the shared-memory files of run '{run}'"))?;
+    proxima_protocol::remove_run_files(&run)
+        .with_context(|| format!("removing the shared-memory files of run '{run}'"))?;
     let code = match learner_status.and_then(|s| s.code()) {
         _ if gave_up => exit_code::FAILED,
         Some(c) => c,
         None if forwarded_at.is_some() => exit_code::INTERRUPTED,
         None => {
-            eprintln!("launch: the learner ended by {}", learner_status.map(describe).unwrap_or_default());
+            eprintln!(
+                "launch: the learner ended by {}",
+                learner_status.map(describe).unwrap_or_default()
+            );
             exit_code::FAILED
         }
     };

@@ -7,9 +7,9 @@
 //! instant `checkpoint/` is either the whole old checkpoint or the whole new one.
 
 use crate::config::PpoConfig;
+use crate::network::Policy;
 use crate::optim::FlatAdam;
 use proxima_policy::checkpoint::{atomic_write, read_policy, write_policy, CheckpointError};
-use crate::network::Policy;
 use proxima_policy::PolicyArch;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -237,17 +237,27 @@ pub fn prepare_resume(run_dir: &Path) -> Result<Loaded, CheckpointError> {
 }
 
 /// Puts a loaded checkpoint into the policy and optimizer.
-pub fn restore_updater(updater: &mut crate::update::PpoUpdater, loaded: &Loaded) -> Result<(), CheckpointError> {
+pub fn restore_updater(
+    updater: &mut crate::update::PpoUpdater,
+    loaded: &Loaded,
+) -> Result<(), CheckpointError> {
     if loaded.arch != *updater.policy.arch() {
         return Err(CheckpointError::Invalid {
             path: CHECKPOINT_DIR.into(),
-            reason: format!("the checkpoint's network {:?} differs from the configured one {:?}", loaded.arch, updater.policy.arch()),
+            reason: format!(
+                "the checkpoint's network {:?} differs from the configured one {:?}",
+                loaded.arch,
+                updater.policy.arch()
+            ),
         });
     }
     updater
         .policy
         .load_flat(&loaded.flat)
-        .map_err(|e| CheckpointError::Invalid { path: CHECKPOINT_DIR.into(), reason: e.to_string() })?;
+        .map_err(|e| CheckpointError::Invalid {
+            path: CHECKPOINT_DIR.into(),
+            reason: e.to_string(),
+        })?;
     restore_adam(&mut updater.adam, loaded);
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! Evaluation: the greedy policy (dropout off) over N fresh episodes, stepped together.
 
-use proxima_envs::VecEnv;
 use crate::network::Policy;
+use proxima_envs::VecEnv;
 use proxima_policy::sampling;
 use serde::{Deserialize, Serialize};
 

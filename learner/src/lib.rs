@@ -25,10 +25,10 @@ pub mod optim;
 pub mod plots;
 pub mod update;
 
-/// The configuration lives in its own libtorch-free crate (`launch` reads it too).
-pub use proxima_config as config;
 pub use config::{PpoConfig, PpoOverrides, Preset};
 pub use network::Policy;
+/// The configuration lives in its own libtorch-free crate (`launch` reads it too).
+pub use proxima_config as config;
 pub mod checkpoint;
 pub mod local;
 pub mod run_log;

@@ -7,7 +7,7 @@
 //! tensor that shares storage with the flat buffer, so an in-place update of the flat buffer
 //! is an update of the network.
 
-use proxima_policy::{Activation, ActingPolicy, InitScheme, ParamInfo, PolicyArch, PolicyError};
+use proxima_policy::{ActingPolicy, Activation, InitScheme, ParamInfo, PolicyArch, PolicyError};
 use tch::{Device, Kind, Tensor};
 
 /// What can go wrong with the libtorch network: the policy's own errors, or libtorch's.
@@ -36,7 +36,8 @@ impl Policy {
     /// Builds a freshly initialised network. Initialisation draws from libtorch's global
     /// generator, so `tch::manual_seed` before this call makes it repeatable.
     pub fn new(arch: &PolicyArch, device: Device) -> Result<Self, NetworkError> {
-        arch.validate().map_err(|e| NetworkError::from(PolicyError::BadArch(e)))?;
+        arch.validate()
+            .map_err(|e| NetworkError::from(PolicyError::BadArch(e)))?;
         let layout = arch.layout();
         let num_params: usize = layout.iter().map(|p| p.len).sum();
         let flat = Tensor::f_zeros([num_params as i64], (Kind::Float, device))?;
@@ -151,7 +152,11 @@ impl Policy {
     pub fn pack_into(&self, dst: &mut [f32]) -> Result<(), NetworkError> {
         let n = self.num_params();
         if dst.len() != n {
-            return Err(PolicyError::WrongParamCount { expected: n, got: dst.len() }.into());
+            return Err(PolicyError::WrongParamCount {
+                expected: n,
+                got: dst.len(),
+            }
+            .into());
         }
         self.flat.f_to_device(Device::Cpu)?.f_copy_data(dst, n)?;
         Ok(())
@@ -169,7 +174,11 @@ impl Policy {
     pub fn load_flat(&mut self, src: &[f32]) -> Result<(), NetworkError> {
         let n = self.num_params();
         if src.len() != n {
-            return Err(PolicyError::WrongParamCount { expected: n, got: src.len() }.into());
+            return Err(PolicyError::WrongParamCount {
+                expected: n,
+                got: src.len(),
+            }
+            .into());
         }
         if let Some(index) = src.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::NonFinite { index }.into());
@@ -243,8 +252,16 @@ impl ActingPolicy for &Policy {
     fn arch(&self) -> &PolicyArch {
         Policy::arch(self)
     }
-    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
-        self.infer_host(obs, n, train, logits_out, values_out).map_err(|e| PolicyError::Backend(e.to_string()))
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        self.infer_host(obs, n, train, logits_out, values_out)
+            .map_err(|e| PolicyError::Backend(e.to_string()))
     }
 }
 
@@ -369,7 +386,12 @@ mod tests {
     /// parameters, for both architectures and both activations.
     #[test]
     fn matches_the_libtorch_network() {
-        for (shared, act) in [(false, Activation::Tanh), (true, Activation::Relu), (false, Activation::Relu), (true, Activation::Tanh)] {
+        for (shared, act) in [
+            (false, Activation::Tanh),
+            (true, Activation::Relu),
+            (false, Activation::Relu),
+            (true, Activation::Tanh),
+        ] {
             let arch = PolicyArch {
                 obs_dim: 4,
                 num_actions: 3,
@@ -384,15 +406,19 @@ mod tests {
             let mut host = proxima_policy::HostPolicy::new(&arch).unwrap();
             host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
             let n = 7;
-            let obs: Vec<f32> = (0..n * 4).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21).collect();
+            let obs: Vec<f32> = (0..n * 4)
+                .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21)
+                .collect();
             let (mut lt, mut vt) = (vec![0f32; n * 3], vec![0f32; n]);
             let (mut lh, mut vh) = (vec![0f32; n * 3], vec![0f32; n]);
             torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
             host.infer(&obs, n, false, &mut lh, &mut vh);
             for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
-                assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{shared} {act:?}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() < 1e-5 * (1.0 + a.abs()),
+                    "{shared} {act:?}: {a} vs {b}"
+                );
             }
         }
     }
-
 }

@@ -121,9 +121,11 @@ fn progress_bar(cfg: &PpoConfig, quiet: bool) -> Option<indicatif::ProgressBar> 
         return None;
     }
     let bar = indicatif::ProgressBar::new(cfg.max_env_steps);
-    let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}")
-        .map(|s| s.progress_chars("=> "))
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    let style = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}",
+    )
+    .map(|s| s.progress_chars("=> "))
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
     bar.set_style(style);
     Some(bar)
 }
@@ -286,7 +288,10 @@ impl RunLog {
         }
         if let Some(bar) = &self.bar {
             bar.set_position(self.env_steps);
-            bar.set_message(format!("update {} | train {:.1} | {:.0} steps/s", row.update, row.train_return_mean, steps_per_second));
+            bar.set_message(format!(
+                "update {} | train {:.1} | {:.0} steps/s",
+                row.update, row.train_return_mean, steps_per_second
+            ));
         }
         if !self.quiet && self.updates % self.cfg.print_interval as u64 == 0 {
             self.print(&self.progress_line(&row));

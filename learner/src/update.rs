@@ -3,8 +3,8 @@
 use crate::batch::Batch;
 use crate::config::{AdvantageNorm, PpoConfig};
 use crate::loss;
-use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
 use crate::network::Policy;
+use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};

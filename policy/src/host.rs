@@ -23,7 +23,12 @@ struct Dense {
 
 impl Dense {
     fn new(inputs: usize, outputs: usize) -> Self {
-        Self { inputs, outputs, weight_t: vec![0.0; inputs * outputs], bias: vec![0.0; outputs] }
+        Self {
+            inputs,
+            outputs,
+            weight_t: vec![0.0; inputs * outputs],
+            bias: vec![0.0; outputs],
+        }
     }
 
     /// Loads PyTorch's `[out][in]` weight and `[out]` bias.
@@ -95,11 +100,29 @@ impl HostPolicy {
         arch.validate().map_err(PolicyError::BadArch)?;
         let (i, h, a) = (arch.obs_dim, arch.hidden, arch.num_actions);
         let layers = if arch.shared_backbone {
-            vec![Dense::new(i, h), Dense::new(h, h), Dense::new(h, a), Dense::new(h, 1)]
+            vec![
+                Dense::new(i, h),
+                Dense::new(h, h),
+                Dense::new(h, a),
+                Dense::new(h, 1),
+            ]
         } else {
-            vec![Dense::new(i, h), Dense::new(h, h), Dense::new(h, a), Dense::new(i, h), Dense::new(h, h), Dense::new(h, 1)]
+            vec![
+                Dense::new(i, h),
+                Dense::new(h, h),
+                Dense::new(h, a),
+                Dense::new(i, h),
+                Dense::new(h, h),
+                Dense::new(h, 1),
+            ]
         };
-        Ok(Self { arch: arch.clone(), layers, h1: vec![0.0; h], h2: vec![0.0; h], dropout_rng: 0x9E37_79B9_7F4A_7C15 })
+        Ok(Self {
+            arch: arch.clone(),
+            layers,
+            h1: vec![0.0; h],
+            h2: vec![0.0; h],
+            dropout_rng: 0x9E37_79B9_7F4A_7C15,
+        })
     }
 
     pub fn arch(&self) -> &PolicyArch {
@@ -107,14 +130,20 @@ impl HostPolicy {
     }
 
     pub fn num_params(&self) -> usize {
-        self.layers.iter().map(|l| l.weight_t.len() + l.bias.len()).sum()
+        self.layers
+            .iter()
+            .map(|l| l.weight_t.len() + l.bias.len())
+            .sum()
     }
 
     /// Loads the flat parameter buffer (layout order, as broadcast by the learner).
     pub fn load_flat(&mut self, flat: &[f32]) -> Result<(), PolicyError> {
         let n = self.num_params();
         if flat.len() != n {
-            return Err(PolicyError::WrongParamCount { expected: n, got: flat.len() });
+            return Err(PolicyError::WrongParamCount {
+                expected: n,
+                got: flat.len(),
+            });
         }
         if let Some(index) = flat.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::NonFinite { index });
@@ -122,7 +151,10 @@ impl HostPolicy {
         let layout = self.arch.layout();
         for (k, layer) in self.layers.iter_mut().enumerate() {
             let (w, b) = (&layout[2 * k], &layout[2 * k + 1]);
-            layer.load(&flat[w.offset..w.offset + w.len], &flat[b.offset..b.offset + b.len]);
+            layer.load(
+                &flat[w.offset..w.offset + w.len],
+                &flat[b.offset..b.offset + b.len],
+            );
         }
         Ok(())
     }
@@ -135,7 +167,11 @@ impl HostPolicy {
     fn dropout(&mut self, which: u8, p: f64) {
         let scale = 1.0 / (1.0 - p) as f32;
         let threshold = (p * u32::MAX as f64) as u32;
-        let xs = if which == 1 { &mut self.h1 } else { &mut self.h2 };
+        let xs = if which == 1 {
+            &mut self.h1
+        } else {
+            &mut self.h2
+        };
         for x in xs.iter_mut() {
             // xorshift64*: cheap and good enough for dropout masks.
             self.dropout_rng ^= self.dropout_rng >> 12;
@@ -166,7 +202,14 @@ impl HostPolicy {
     /// Forward pass on `n` observations `obs` (`[n * obs_dim]`): action logits into
     /// `logits_out` (`[n * num_actions]`) and state values into `values_out` (`[n]`).
     /// `train` applies dropout (acting as the tutorial does, in training mode).
-    pub fn infer(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) {
+    pub fn infer(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) {
         let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
         let mut value = [0f32; 1];
         for r in 0..n {
@@ -192,14 +235,28 @@ impl HostPolicy {
 pub trait ActingPolicy {
     fn arch(&self) -> &PolicyArch;
     /// As [`HostPolicy::infer`].
-    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError>;
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) -> Result<(), PolicyError>;
 }
 
 impl ActingPolicy for HostPolicy {
     fn arch(&self) -> &PolicyArch {
         &self.arch
     }
-    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) -> Result<(), PolicyError> {
         self.infer(obs, n, train, logits_out, values_out);
         Ok(())
     }
@@ -209,7 +266,14 @@ impl ActingPolicy for &mut HostPolicy {
     fn arch(&self) -> &PolicyArch {
         &self.arch
     }
-    fn act(&mut self, obs: &[f32], n: usize, train: bool, logits_out: &mut [f32], values_out: &mut [f32]) -> Result<(), PolicyError> {
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) -> Result<(), PolicyError> {
         self.infer(obs, n, train, logits_out, values_out);
         Ok(())
     }
@@ -245,7 +309,9 @@ mod tests {
             init: InitScheme::TorchDefault,
         };
         let mut host = HostPolicy::new(&arch).unwrap();
-        let flat: Vec<f32> = (0..arch.num_params()).map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4).collect();
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
+            .collect();
         host.load_flat(&flat).unwrap();
         let obs = [0.1f32, 0.2, -0.3, 0.4];
         let (mut l0, mut v0) = ([0f32; 2], [0f32; 1]);

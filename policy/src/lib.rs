@@ -21,5 +21,5 @@ pub mod host;
 pub mod sampling;
 
 pub use arch::{Activation, InitScheme, ParamInfo, PolicyArch};
-pub use host::{ActingPolicy, HostPolicy};
 pub use error::PolicyError;
+pub use host::{ActingPolicy, HostPolicy};
