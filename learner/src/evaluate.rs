@@ -1,8 +1,8 @@
 //! Evaluation: the greedy policy (dropout off) over N fresh episodes, stepped together.
 
-use crate::network::Policy;
 use proxima_envs::VecEnv;
 use proxima_policy::sampling;
+use proxima_policy::ActingPolicy;
 use serde::{Deserialize, Serialize};
 
 /// Returns of one evaluation.
@@ -49,8 +49,8 @@ impl EvalResult {
 /// the threshold even if every unfinished episode ran to the time limit with reward 1 per
 /// step (CartPole's maximum), and reports `complete = false`. That keeps evaluations of
 /// early, weak policies short without changing any "solved" decision.
-pub fn evaluate_greedy(
-    policy: &Policy,
+pub fn evaluate_greedy<P: ActingPolicy>(
+    mut policy: P,
     env_id: &str,
     episodes: usize,
     seed: u64,
@@ -69,7 +69,7 @@ pub fn evaluate_greedy(
     let mut actions = vec![0i64; episodes];
     while remaining > 0 {
         policy
-            .infer_host(
+            .act(
                 envs.observations(),
                 episodes,
                 false,

@@ -14,9 +14,11 @@
 //!   learning-rate schedule.
 //! - [`batch`]: rollouts ([`batch::Segment`]) to the tensors of one update.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update.
+//! - [`background_eval`]: evaluation on its own thread for asynchronous runs.
 //! - [`evaluate`]: greedy evaluation over fresh episodes; the solved criteria.
 
 pub mod advantage;
+pub mod background_eval;
 pub mod batch;
 pub mod evaluate;
 pub mod loss;

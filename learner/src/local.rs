@@ -104,7 +104,8 @@ pub fn train_in_process(
                 }
                 let segments: Vec<Segment<'_>> = rollouts.iter().map(|r| r.segment()).collect();
                 let batch = build_gae_batch(&updater.policy, &segments, cfg)?;
-                let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()))?;
+                let metrics =
+                    train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()), true)?;
                 log.add_update(metrics, 0.0, 0, 0)?;
                 if let Some(r) = log.stop_reason() {
                     break r;
@@ -129,7 +130,8 @@ pub fn train_in_process(
                 log.env_steps += episode.len() as u64;
                 log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
                 let batch = build_episode_batch(&updater.policy, &episode.segment(obs_dim), cfg)?;
-                let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()))?;
+                let metrics =
+                    train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()), true)?;
                 log.add_update(metrics, 0.0, 0, 0)?;
                 if let Some(r) = log.stop_reason() {
                     break r;
@@ -164,13 +166,15 @@ pub fn train_in_process(
 /// One update on `batch` and what follows it in every way of training: the learning rate
 /// of the schedule, the epochs, `after_update` (the learner publishes the new weights
 /// there), and an evaluation when one is due (recorded in `log`). The caller records the
-/// metrics with its own lag and rejection counts.
+/// metrics with its own lag and rejection counts. With `evaluate_inline` false the caller
+/// evaluates elsewhere (in the background).
 pub fn train_on_batch(
     cfg: &PpoConfig,
     updater: &mut PpoUpdater,
     log: &mut RunLog,
     batch: &crate::batch::Batch,
     after_update: impl FnOnce(&PpoUpdater) -> Result<()>,
+    evaluate_inline: bool,
 ) -> Result<crate::update::UpdateMetrics> {
     let lr = if cfg.anneal_lr {
         annealed_lr(cfg.learning_rate, log.env_steps, cfg.max_env_steps)
@@ -179,7 +183,7 @@ pub fn train_on_batch(
     };
     let metrics = updater.update(batch, cfg, lr);
     after_update(updater)?;
-    if (log.updates + 1) % cfg.eval_interval as u64 == 0 {
+    if evaluate_inline && (log.updates + 1) % cfg.eval_interval as u64 == 0 {
         let give_up_below = (cfg.eval_early_stop
             && cfg.solved_criterion == SolvedCriterion::GreedyMean)
             .then_some(cfg.reward_threshold);
@@ -195,6 +199,12 @@ pub fn train_on_batch(
         log.add_eval(eval);
     }
     Ok(metrics)
+}
+
+/// The threshold below which an evaluation may stop early, if it may.
+pub fn give_up_below(cfg: &PpoConfig) -> Option<f64> {
+    (cfg.eval_early_stop && cfg.solved_criterion == SolvedCriterion::GreedyMean)
+        .then_some(cfg.reward_threshold)
 }
 
 /// Writes a checkpoint into `run_dir` when `checkpoint_interval` updates have passed.

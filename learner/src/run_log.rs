@@ -147,6 +147,9 @@ pub struct RunLog {
     pub value_losses: Vec<f64>,
     pub last_eval: Option<EvalResult>,
     pub solved: bool,
+    /// (updates, environment steps) of the policy judged solved, when that evaluation ran
+    /// in the background while training went on; None when it is the last update.
+    pub solved_at: Option<(u64, u64)>,
     /// Rollouts rejected as invalid, and dropped as stale, so far (distributed runs).
     pub rejected_rollouts: u64,
     pub stale_rollouts: u64,
@@ -190,6 +193,7 @@ impl RunLog {
             value_losses: Vec::new(),
             last_eval: None,
             solved: false,
+            solved_at: None,
             rejected_rollouts: 0,
             stale_rollouts: 0,
             csv,
@@ -374,13 +378,14 @@ impl RunLog {
             })
             .unwrap_or_else(|| "no evaluation yet".into());
         match reason {
-            StopReason::Solved => format!(
-                "Reached reward threshold {} in {} updates, {} environment steps, {:.2} s ({eval})",
-                self.cfg.reward_threshold,
-                self.updates,
-                self.env_steps,
-                self.wall_seconds()
-            ),
+            StopReason::Solved => {
+                let (updates, steps) = self.solved_at.unwrap_or((self.updates, self.env_steps));
+                format!(
+                    "Reached reward threshold {} in {updates} updates, {steps} environment steps, {:.2} s ({eval})",
+                    self.cfg.reward_threshold,
+                    self.wall_seconds()
+                )
+            }
             other => format!(
                 "Stopped ({other}) after {} updates, {} environment steps, {:.2} s, not solved ({eval})",
                 self.updates,

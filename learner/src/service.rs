@@ -2,10 +2,11 @@
 //! waits for rollouts (event-driven, no busy polling), validates them, drops stale ones,
 //! runs the update, evaluates, checkpoints and finally tells the actors to stop.
 
+use crate::background_eval::{BackgroundEvaluator, EvalJob};
 use crate::batch::{BatchBuilder, Segment};
 use crate::checkpoint;
 use crate::config::{parse_device, PpoConfig};
-use crate::local::{maybe_checkpoint, train_on_batch, training_state};
+use crate::local::{eval_seed, give_up_below, maybe_checkpoint, train_on_batch, training_state};
 use crate::network::Policy;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
@@ -130,12 +131,33 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     let mut last_rollout = Instant::now();
     let mut told_waiting = false;
 
+    // Asynchronous runs evaluate on a thread of their own; synchronous runs inline, so
+    // that where they stop does not depend on timing.
+    let mut background = if cfg.synchronous {
+        None
+    } else {
+        Some(
+            BackgroundEvaluator::new(
+                &arch,
+                &cfg.env_id,
+                cfg.eval_episodes as usize,
+                give_up_below(cfg),
+            )
+            .map_err(anyhow::Error::msg)?,
+        )
+    };
+    let mut evals_started = 0u64;
+    let mut solved_snapshot: Option<EvalJob> = None;
     let reason = 'training: loop {
         // Gather one batch.
         let mut lag_sum = 0u64;
         while builder.segments() < needed {
             if shutdown::requested() {
                 break 'training StopReason::Interrupted;
+            }
+            if let Some(job) = poll_background(&mut background, &mut log, cfg)? {
+                solved_snapshot = Some(job);
+                break 'training StopReason::Solved;
             }
             if cfg.max_seconds > 0.0 && log.wall_seconds() >= cfg.max_seconds {
                 break 'training StopReason::MaxSeconds;
@@ -223,17 +245,39 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
         let segments = builder.segments();
         let batch = builder.finish(obs_dim, device)?;
         version += 1;
-        let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |u| {
-            u.policy.pack_into(&mut host_weights)?;
-            weights_pub.publish(version, &host_weights)?;
-            Ok(())
-        })?;
+        let metrics = train_on_batch(
+            cfg,
+            &mut updater,
+            &mut log,
+            &batch,
+            |u| {
+                u.policy.pack_into(&mut host_weights)?;
+                weights_pub.publish(version, &host_weights)?;
+                Ok(())
+            },
+            background.is_none(),
+        )?;
         log.add_update(
             metrics,
             lag_sum as f64 / segments.max(1) as f64,
             rejections.total(),
             stale,
         )?;
+        if let Some(bg) = &mut background {
+            if log.updates % cfg.eval_interval as u64 == 0 && !bg.is_busy() {
+                bg.submit(EvalJob {
+                    update: log.updates,
+                    env_steps: log.env_steps,
+                    weights: host_weights.clone(),
+                    seed: eval_seed(cfg.seed, evals_started),
+                });
+                evals_started += 1;
+            }
+            if let Some(job) = poll_background(&mut background, &mut log, cfg)? {
+                solved_snapshot = Some(job);
+                break StopReason::Solved;
+            }
+        }
         if let Some(r) = log.stop_reason() {
             break r;
         }
@@ -241,6 +285,12 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     };
     // Tell the actors first, so they stop stepping while the checkpoint is written.
     control.send_stop(0)?;
+    drop(background);
+    if let Some(job) = &solved_snapshot {
+        // Keep the policy that was judged solved, not the one trained since.
+        updater.policy.load_flat(&job.weights)?;
+        log.solved_at = Some((job.update, job.env_steps));
+    }
     if !opts.quiet {
         log.finish_bar();
         println!("{}", log.final_line(&reason));
@@ -266,4 +316,21 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     // Keep the control message available until the actors have left (bounded).
     control.wait_for_subscribers_to_leave(Duration::from_millis(1500));
     Ok(summary)
+}
+
+/// Records a finished background evaluation; returns its job when it found the policy solved.
+fn poll_background(
+    background: &mut Option<BackgroundEvaluator>,
+    log: &mut RunLog,
+    cfg: &PpoConfig,
+) -> Result<Option<EvalJob>> {
+    let Some(done) = background.as_mut().and_then(|bg| bg.try_result()) else {
+        return Ok(None);
+    };
+    let result = done
+        .result
+        .map_err(|e| anyhow::anyhow!("evaluation failed: {e}"))?;
+    let solved = result.solved(cfg.reward_threshold);
+    log.add_eval(result);
+    Ok(solved.then_some(done.job))
 }

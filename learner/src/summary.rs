@@ -11,8 +11,12 @@ pub struct Summary {
     /// The run reached its goal by the configured criterion.
     pub solved: bool,
     pub stop_reason: StopReason,
+    /// Environment steps and updates of the final policy (the one judged solved).
     pub env_steps: u64,
     pub updates: u64,
+    /// Updates the learner ran in all; more than `updates` when training went on while the
+    /// evaluation that judged the policy solved ran in the background.
+    pub updates_run: u64,
     pub episodes: u64,
     /// Seconds from the learner's start to the end of the run.
     pub wall_seconds: f64,
@@ -33,8 +37,9 @@ impl Summary {
         Self {
             solved: *reason == StopReason::Solved,
             stop_reason: reason.clone(),
-            env_steps: log.env_steps,
-            updates: log.updates,
+            env_steps: log.solved_at.map_or(log.env_steps, |s| s.1),
+            updates: log.solved_at.map_or(log.updates, |s| s.0),
+            updates_run: log.updates,
             episodes: log.episodes,
             wall_seconds: log.wall_seconds(),
             eval_mean_return: eval.map(|e| e.mean).filter(|m| m.is_finite()),

@@ -49,8 +49,8 @@ fn in_process_run_writes_its_outputs() {
     assert_eq!(loaded.state.env_steps, s.env_steps);
     assert_eq!(
         loaded.state.adam_step,
-        s.updates * 4 * 4,
-        "4 epochs of 4 minibatches per update"
+        s.updates * cfg.ppo_steps as u64 * (cfg.batch_steps / cfg.batch_size) as u64,
+        "one Adam step per minibatch of every epoch"
     );
     let back: PpoConfig =
         toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();

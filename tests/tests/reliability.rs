@@ -191,7 +191,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_loses_at_most_the_interval()
     );
     let s = summary(dir.path());
     assert_eq!(s["solved"], true);
-    assert_eq!(s["updates"].as_u64().unwrap(), updates.len() as u64);
+    assert_eq!(s["updates_run"].as_u64().unwrap(), updates.len() as u64);
     assert_no_leftovers(&run);
 }
 
@@ -497,7 +497,8 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
             }
         }
         for _ in 0..20 {
-            let kind = rnd() % 9;
+            // Every kind in turn, so each reaches the learner whatever it drains.
+            let kind = sent % 9;
             let p = &mut pubs[(kind == 8) as usize];
             let mut loan = p.loan_full().unwrap();
             {
@@ -559,9 +560,30 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
     let rejected = s["rejected_rollouts"].as_u64().unwrap();
     assert!(sent >= 1000, "only {sent} malformed rollouts were sent");
     assert!(
-        rejected >= 100,
-        "only {rejected} of {sent} malformed rollouts were rejected"
+        rejected > 0 && rejected <= sent,
+        "{rejected} of {sent} malformed rollouts were rejected"
     );
+    // Each kind of fault was caught for what it is: the learner's final counts name them all.
+    let counts = out
+        .stdout
+        .lines()
+        .find(|l| l.contains("rollouts rejected"))
+        .unwrap_or_else(|| panic!("no rejection counts in:\n{}", out.stdout));
+    for reason in [
+        "non_finite",
+        "action_out_of_range",
+        "non_integer_action",
+        "bad_flag",
+        "unknown_actor",
+        "future_policy_version",
+        "wrong_protocol_version",
+        "wrong_shape",
+    ] {
+        assert!(
+            counts.contains(reason),
+            "no '{reason}' rejection in: {counts}"
+        );
+    }
     assert!(
         out.stderr.contains("rejected a rollout"),
         "rejections were not logged:\n{}",

@@ -53,7 +53,7 @@ fn launch_with_one_actor_solves_cartpole_and_cleans_up() {
         .count();
     assert_eq!(
         rows as u64,
-        1 + s["updates"].as_u64().unwrap(),
+        1 + s["updates_run"].as_u64().unwrap(),
         "one metrics row per update plus the header"
     );
     assert_no_leftovers(&run);

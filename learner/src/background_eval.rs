@@ -1,0 +1,163 @@
+//! Evaluation on a thread of its own, so that training never waits for it.
+//!
+//! In an asynchronous run the learner hands a snapshot of the weights to this thread after
+//! an update and goes on training; the thread plays the greedy episodes with the
+//! plain-Rust evaluator ([`HostPolicy`]) and sends the result back. At most one evaluation
+//! runs at a time: when the thread is busy the update is not evaluated, and the next
+//! update is. When a result says "solved", the learner stops and keeps the evaluated
+//! snapshot, so the saved policy is exactly the one that was judged.
+//!
+//! Synchronous and in-process runs evaluate inline instead, so that their stopping point
+//! does not depend on timing.
+
+use crate::evaluate::{evaluate_greedy, EvalResult};
+use crossbeam::channel::{bounded, Receiver, Sender};
+use proxima_policy::{HostPolicy, PolicyArch};
+use std::thread::JoinHandle;
+
+/// What to evaluate: a weights snapshot and the counters it was taken at.
+#[derive(Debug, Clone)]
+pub struct EvalJob {
+    /// Updates done when the snapshot was taken.
+    pub update: u64,
+    pub env_steps: u64,
+    /// `[num_params]` in layout order.
+    pub weights: Vec<f32>,
+    /// Seed of the first evaluation episode.
+    pub seed: u64,
+}
+
+/// A finished evaluation.
+#[derive(Debug)]
+pub struct EvalDone {
+    pub job: EvalJob,
+    pub result: Result<EvalResult, String>,
+}
+
+pub struct BackgroundEvaluator {
+    jobs: Option<Sender<EvalJob>>,
+    results: Receiver<EvalDone>,
+    busy: bool,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl BackgroundEvaluator {
+    /// Starts the thread: `episodes` greedy episodes of `env_id` per job, stopping early
+    /// below `give_up_below` (see [`evaluate_greedy`]).
+    pub fn new(
+        arch: &PolicyArch,
+        env_id: &str,
+        episodes: usize,
+        give_up_below: Option<f64>,
+    ) -> Result<Self, String> {
+        let mut policy = HostPolicy::new(arch).map_err(|e| e.to_string())?;
+        let (job_tx, job_rx) = bounded::<EvalJob>(1);
+        let (done_tx, done_rx) = bounded::<EvalDone>(1);
+        let env_id = env_id.to_string();
+        let handle = std::thread::Builder::new()
+            .name("evaluator".into())
+            .spawn(move || {
+                for job in job_rx {
+                    let result = policy
+                        .load_flat(&job.weights)
+                        .map_err(|e| e.to_string())
+                        .and_then(|_| {
+                            evaluate_greedy(&mut policy, &env_id, episodes, job.seed, give_up_below)
+                        });
+                    if done_tx.send(EvalDone { job, result }).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map_err(|e| format!("cannot start the evaluation thread: {e}"))?;
+        Ok(Self {
+            jobs: Some(job_tx),
+            results: done_rx,
+            busy: false,
+            handle: Some(handle),
+        })
+    }
+
+    /// Whether an evaluation is running.
+    pub fn is_busy(&self) -> bool {
+        self.busy
+    }
+
+    /// Starts evaluating `job` unless an evaluation is running (then returns false).
+    pub fn submit(&mut self, job: EvalJob) -> bool {
+        if self.busy {
+            return false;
+        }
+        match self.jobs.as_ref().map(|tx| tx.send(job)) {
+            Some(Ok(())) => {
+                self.busy = true;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The finished evaluation, if one is ready (never blocks).
+    pub fn try_result(&mut self) -> Option<EvalDone> {
+        let done = self.results.try_recv().ok()?;
+        self.busy = false;
+        Some(done)
+    }
+}
+
+impl Drop for BackgroundEvaluator {
+    fn drop(&mut self) {
+        // Closing the job channel ends the thread after its current evaluation; do not
+        // wait for it (a last evaluation is of no use once the run is over).
+        self.jobs = None;
+        while self.results.try_recv().is_ok() {}
+        if let Some(h) = self.handle.take() {
+            if h.is_finished() {
+                let _ = h.join();
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proxima_policy::{Activation, InitScheme};
+
+    #[test]
+    fn evaluates_a_snapshot_off_the_calling_thread() {
+        let arch = PolicyArch {
+            obs_dim: 4,
+            num_actions: 2,
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+        };
+        let mut ev = BackgroundEvaluator::new(&arch, "CartPole-v1", 10, None).unwrap();
+        let job = EvalJob {
+            update: 3,
+            env_steps: 300,
+            weights: vec![0.0; arch.num_params()],
+            seed: 1,
+        };
+        assert!(ev.submit(job.clone()));
+        assert!(ev.is_busy());
+        assert!(!ev.submit(job), "a second job while busy is refused");
+        let done = loop {
+            if let Some(d) = ev.try_result() {
+                break d;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        };
+        assert!(!ev.is_busy());
+        assert_eq!(done.job.update, 3);
+        let r = done.result.unwrap();
+        // Zero weights: equal logits, greedy action 0 always; CartPole falls in ~10 steps.
+        assert!(
+            r.complete && r.returns.len() == 10 && r.mean < 20.0,
+            "{r:?}"
+        );
+    }
+}
