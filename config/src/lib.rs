@@ -280,7 +280,10 @@ impl PpoConfig {
             max_seconds: 0.0,
             print_interval: 5,
             synchronous: false,
-            max_policy_lag: 1,
+            // Collection takes about a millisecond of an update's ~60: overlapping it with
+            // training gains little, and training on one-version-old data cost ~40% more
+            // steps to solve in measurements. Actors still run asynchronously.
+            max_policy_lag: 0,
             checkpoint_interval: 10,
             ..Self::seed()
         }
