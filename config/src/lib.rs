@@ -251,7 +251,7 @@ impl PpoConfig {
             discount_factor: 0.99,
             gae_lambda: 0.95,
             ppo_steps: 8,
-            batch_size: 128,
+            batch_size: 256,
             shuffle: true,
             epsilon: 0.2,
             entropy_coefficient: 0.0,

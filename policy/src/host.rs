@@ -42,8 +42,22 @@ impl Dense {
     }
 
     /// `y = W x + b` for one row.
-    #[inline]
+    #[inline(always)]
     fn forward(&self, x: &[f32], y: &mut [f32]) {
+        if self.outputs == WIDE {
+            // The common hidden width: a fixed-size accumulator the compiler keeps in
+            // vector registers instead of reloading `y` for every input.
+            let mut acc = [0f32; WIDE];
+            acc.copy_from_slice(&self.bias);
+            for (i, &xi) in x.iter().enumerate() {
+                let w = &self.weight_t[i * WIDE..(i + 1) * WIDE];
+                for (a, &wo) in acc.iter_mut().zip(w) {
+                    *a += wo * xi;
+                }
+            }
+            y.copy_from_slice(&acc);
+            return;
+        }
         y.copy_from_slice(&self.bias);
         for (i, &xi) in x.iter().enumerate() {
             let w = &self.weight_t[i * self.outputs..(i + 1) * self.outputs];
@@ -54,10 +68,13 @@ impl Dense {
     }
 }
 
+/// Hidden width with a specialised kernel (the presets' 64).
+const WIDE: usize = 64;
+
 /// `tanh` as a rational function, accurate to a few float ulps on the whole line and
 /// vectorisable (libm's `tanhf` is neither inlined nor vectorised). The coefficients are
 /// the minimax fit on [-9, 9] commonly used for float tanh; beyond it tanh is ±1 in f32.
-#[inline]
+#[inline(always)]
 fn fast_tanh(x: f32) -> f32 {
     let x = x.clamp(-9.0, 9.0);
     let x2 = x * x;
@@ -74,6 +91,7 @@ fn fast_tanh(x: f32) -> f32 {
     p / q
 }
 
+#[inline(always)]
 fn activate(a: Activation, xs: &mut [f32]) {
     match a {
         Activation::Relu => xs.iter_mut().for_each(|x| *x = x.max(0.0)),
@@ -164,6 +182,7 @@ impl HostPolicy {
         self.dropout_rng = seed | 1;
     }
 
+    #[inline(always)]
     fn dropout(&mut self, which: u8, p: f64) {
         let scale = 1.0 / (1.0 - p) as f32;
         let threshold = (p * u32::MAX as f64) as u32;
@@ -183,6 +202,7 @@ impl HostPolicy {
     }
 
     /// The trunk (two hidden layers) of net `base` on one observation, into `h2`.
+    #[inline(always)]
     fn trunk(&mut self, base: usize, obs: &[f32], train: bool) {
         let act = self.arch.activation;
         let drop = if train { self.arch.dropout } else { 0.0 };
@@ -203,6 +223,39 @@ impl HostPolicy {
     /// `logits_out` (`[n * num_actions]`) and state values into `values_out` (`[n]`).
     /// `train` applies dropout (acting as the tutorial does, in training mode).
     pub fn infer(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            unsafe { self.infer_avx2(obs, n, train, logits_out, values_out) };
+            return;
+        }
+        self.infer_portable(obs, n, train, logits_out, values_out);
+    }
+
+    /// [`Self::infer`] compiled for AVX2 (8 floats per instruction instead of SSE's 4).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn infer_avx2(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: &mut [f32],
+    ) {
+        self.infer_portable(obs, n, train, logits_out, values_out);
+    }
+
+    #[inline(always)]
+    fn infer_portable(
         &mut self,
         obs: &[f32],
         n: usize,
