@@ -10,7 +10,9 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
 
-/// What one update measured, averaged over its gradient steps.
+/// What one update measured: losses, entropy, KL and clip fraction averaged over the
+/// gradient steps of its last epoch (of every epoch when `target_kl` is set), the gradient
+/// norm over all of them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateMetrics {
     /// Minibatch policy loss (surrogate and entropy bonus, negated), as reduced.
@@ -62,7 +64,11 @@ impl PpoUpdater {
         let mut grad_norm_sum = 0.0;
         let mut steps = 0u32;
         let mut epochs = 0u32;
-        for _epoch in 0..cfg.ppo_steps {
+        let mut measured = 0u32;
+        for epoch in 0..cfg.ppo_steps {
+            // The diagnostics cost a dozen small libtorch calls per step: they are taken
+            // over the last epoch only, or every epoch when target_kl needs the KL.
+            let measure = cfg.target_kl > 0.0 || epoch + 1 == cfg.ppo_steps;
             if cfg.shuffle {
                 order.shuffle(&mut self.rng);
             }
@@ -114,20 +120,23 @@ impl PpoUpdater {
                 }
                 self.adam.step(self.policy.flat(), &grad, lr);
 
-                tch::no_grad(|| {
-                    let kl = loss::approx_kl(&log_ratio);
-                    epoch_kl += &kl;
-                    sums += Tensor::stack(
-                        &[
-                            policy_loss.detach(),
-                            value_loss.detach(),
-                            entropy.mean(Kind::Float),
-                            kl,
-                            loss::clip_fraction(&ratio, cfg.epsilon),
-                        ],
-                        0,
-                    );
-                });
+                if measure {
+                    tch::no_grad(|| {
+                        let kl = loss::approx_kl(&log_ratio);
+                        epoch_kl += &kl;
+                        sums += Tensor::stack(
+                            &[
+                                policy_loss.detach(),
+                                value_loss.detach(),
+                                entropy.mean(Kind::Float),
+                                kl,
+                                loss::clip_fraction(&ratio, cfg.epsilon),
+                            ],
+                            0,
+                        );
+                    });
+                    measured += 1;
+                }
                 steps += 1;
                 epoch_steps += 1;
             }
@@ -140,7 +149,7 @@ impl PpoUpdater {
         }
         let mut s = [0f32; 5];
         sums.copy_data(&mut s, 5);
-        let k = steps.max(1) as f64;
+        let k = measured.max(1) as f64;
         UpdateMetrics {
             policy_loss: s[0] as f64 / k,
             value_loss: s[1] as f64 / k,
@@ -149,7 +158,7 @@ impl PpoUpdater {
             clip_fraction: s[4] as f64 / k,
             explained_variance: batch.explained_variance,
             grad_norm: if cfg.max_grad_norm > 0.0 {
-                grad_norm_sum / k
+                grad_norm_sum / steps.max(1) as f64
             } else {
                 f64::NAN
             },
