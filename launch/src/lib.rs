@@ -46,7 +46,7 @@ pub struct LaunchArgs {
     /// Number of actor processes
     #[arg(long, default_value_t = 2)]
     pub actors: u32,
-    /// Run name: isolates this run's shared memory from every other run (1-40 of A-Z a-z 0-9 _ -; default: a fresh name)
+    /// Run name: isolates this run's shared memory from every other run (1-24 of A-Z a-z 0-9 _ -; default: a fresh name)
     #[arg(long)]
     pub run: Option<String>,
     /// Run directory for metrics, configuration, checkpoints and summary.json (default: runs/<run>)

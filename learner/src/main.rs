@@ -11,7 +11,7 @@ use std::path::PathBuf;
 #[derive(Parser)]
 #[command(name = "learner", version)]
 struct Args {
-    /// Run name shared with the actors (1-40 of A-Z a-z 0-9 _ -)
+    /// Run name shared with the actors (1-24 of A-Z a-z 0-9 _ -)
     #[arg(long)]
     run: String,
     /// Run directory for metrics, configuration, checkpoints and summary.json (default: runs/<run>)
