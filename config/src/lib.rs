@@ -159,6 +159,8 @@ define_config! {
     eval_episodes: u32,
     /// Updates between evaluations
     eval_interval: u32,
+    /// Further fresh greedy episodes that must also average the threshold before a greedy_mean run counts as solved (0 = none)
+    confirm_episodes: u32,
     /// Stop an evaluation once the threshold is out of reach (faster; its mean is then not recorded)
     eval_early_stop: bool,
     /// Window of the rolling means of train and test returns (the tutorial's N_TRIALS)
@@ -228,6 +230,7 @@ impl PpoConfig {
             solved_criterion: SolvedCriterion::RollingTestMean,
             eval_episodes: 1,
             eval_interval: 1,
+            confirm_episodes: 0,
             eval_early_stop: false,
             n_trials: 100,
             max_updates: 500,
@@ -274,6 +277,7 @@ impl PpoConfig {
             solved_criterion: SolvedCriterion::GreedyMean,
             eval_episodes: 100,
             eval_interval: 1,
+            confirm_episodes: 300,
             eval_early_stop: true,
             max_updates: 0,
             max_env_steps: 100_000,
@@ -446,6 +450,12 @@ impl PpoConfig {
         )?;
         check(self.eval_interval >= 1, || {
             "eval_interval must be at least 1".into()
+        })?;
+        check(self.confirm_episodes <= 100_000, || {
+            format!(
+                "confirm_episodes must be at most 100000, got {}",
+                self.confirm_episodes
+            )
         })?;
         check(self.n_trials >= 1, || "n_trials must be at least 1".into())?;
         check(

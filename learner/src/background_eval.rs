@@ -10,7 +10,7 @@
 //! Synchronous and in-process runs evaluate inline instead, so that their stopping point
 //! does not depend on timing.
 
-use crate::evaluate::{evaluate_greedy, EvalResult};
+use crate::evaluate::{evaluate_solved, EvalResult};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use proxima_policy::{HostPolicy, PolicyArch};
 use std::thread::JoinHandle;
@@ -43,12 +43,15 @@ pub struct BackgroundEvaluator {
 
 impl BackgroundEvaluator {
     /// Starts the thread: `episodes` greedy episodes of `env_id` per job, stopping early
-    /// below `give_up_below` (see [`evaluate_greedy`]).
+    /// below `give_up_below`, and `confirm` more when they reach `threshold` (see
+    /// [`evaluate_solved`]).
     pub fn new(
         arch: &PolicyArch,
         env_id: &str,
         episodes: usize,
         give_up_below: Option<f64>,
+        threshold: f64,
+        confirm: usize,
     ) -> Result<Self, String> {
         let mut policy = HostPolicy::new(arch).map_err(|e| e.to_string())?;
         let (job_tx, job_rx) = bounded::<EvalJob>(1);
@@ -62,7 +65,15 @@ impl BackgroundEvaluator {
                         .load_flat(&job.weights)
                         .map_err(|e| e.to_string())
                         .and_then(|_| {
-                            evaluate_greedy(&mut policy, &env_id, episodes, job.seed, give_up_below)
+                            evaluate_solved(
+                                &mut policy,
+                                &env_id,
+                                episodes,
+                                job.seed,
+                                give_up_below,
+                                threshold,
+                                confirm,
+                            )
                         });
                     if done_tx.send(EvalDone { job, result }).is_err() {
                         return;
@@ -135,7 +146,7 @@ mod tests {
             shared_backbone: false,
             init: InitScheme::Orthogonal,
         };
-        let mut ev = BackgroundEvaluator::new(&arch, "CartPole-v1", 10, None).unwrap();
+        let mut ev = BackgroundEvaluator::new(&arch, "CartPole-v1", 10, None, 475.0, 0).unwrap();
         let job = EvalJob {
             update: 3,
             env_steps: 300,

@@ -17,6 +17,11 @@ pub struct EvalResult {
     /// False when the evaluation stopped early because the threshold could no longer be
     /// reached; `mean` is then an upper bound of the true mean, not the mean.
     pub complete: bool,
+    /// Mean of the confirmation on further fresh episodes, run when this evaluation reached
+    /// the threshold and confirmation is asked for (see [`evaluate_solved`]); NaN when that
+    /// confirmation stopped early below the threshold.
+    #[serde(default)]
+    pub confirm_mean: Option<f64>,
 }
 
 impl EvalResult {
@@ -33,12 +38,14 @@ impl EvalResult {
             min,
             max,
             complete,
+            confirm_mean: None,
         }
     }
 
-    /// The project's definition of solved: a complete evaluation averaging at least `threshold`.
+    /// The project's definition of solved: a complete evaluation averaging at least
+    /// `threshold`, and its confirmation too when there is one.
     pub fn solved(&self, threshold: f64) -> bool {
-        self.complete && self.mean >= threshold
+        self.complete && self.mean >= threshold && self.confirm_mean.is_none_or(|c| c >= threshold)
     }
 }
 
@@ -107,6 +114,38 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     Ok(EvalResult::from_returns(returns, true))
 }
 
+/// [`evaluate_greedy`] over `episodes`, and when that reaches `threshold` and `confirm`
+/// is not 0, a confirmation over `confirm` further fresh episodes that must reach it too.
+///
+/// Why: a run evaluates after every update, and a policy whose true mean is a little under
+/// the threshold passes one 100-episode evaluation now and then (its mean varies by about
+/// 4 between evaluations); stopping at such a lucky pass leaves a policy that fails an
+/// independent check. The confirmation makes that rare at the cost of one more evaluation
+/// at the end.
+pub fn evaluate_solved<P: ActingPolicy>(
+    policy: &mut P,
+    env_id: &str,
+    episodes: usize,
+    seed: u64,
+    give_up_below: Option<f64>,
+    threshold: f64,
+    confirm: usize,
+) -> Result<EvalResult, String> {
+    let mut result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
+    if confirm > 0 && result.solved(threshold) {
+        // Seeds far from the first evaluation's.
+        let c = evaluate_greedy(
+            &mut *policy,
+            env_id,
+            confirm,
+            seed ^ (1 << 62),
+            Some(threshold),
+        )?;
+        result.confirm_mean = Some(if c.complete { c.mean } else { f64::NAN });
+    }
+    Ok(result)
+}
+
 /// The tutorial's criterion: the mean of the last `n_trials` values, skipping NaN (an
 /// evaluation that gave up early); NaN when there is none.
 pub fn rolling_mean(xs: &[f64], n_trials: usize) -> f64 {
@@ -131,6 +170,18 @@ mod tests {
         assert_eq!(rolling_mean(&[1.0, 2.0], 100), 1.5);
         assert!(rolling_mean(&[], 3).is_nan());
         assert_eq!(rolling_mean(&[1.0, f64::NAN, 3.0], 3), 2.0);
+    }
+
+    #[test]
+    fn a_confirmation_below_the_threshold_is_not_solved() {
+        let mut r = EvalResult::from_returns(vec![480.0, 480.0], true);
+        assert!(r.solved(475.0));
+        r.confirm_mean = Some(470.0);
+        assert!(!r.solved(475.0));
+        r.confirm_mean = Some(f64::NAN);
+        assert!(!r.solved(475.0));
+        r.confirm_mean = Some(476.0);
+        assert!(r.solved(475.0));
     }
 
     #[test]

@@ -6,7 +6,6 @@
 use crate::batch::{build_episode_batch, build_gae_batch, Segment};
 use crate::checkpoint::{self, TrainingState};
 use crate::config::{parse_device, AdvantageKind, PpoConfig, SolvedCriterion};
-use crate::evaluate::evaluate_greedy;
 use crate::network::Policy;
 use crate::optim::annealed_lr;
 use crate::run_log::{RunLog, StopReason};
@@ -188,17 +187,28 @@ pub fn train_on_batch(
             && cfg.solved_criterion == SolvedCriterion::GreedyMean)
             .then_some(cfg.reward_threshold);
         let seed = eval_seed(cfg.seed, log.test_returns.len() as u64);
-        let eval = evaluate_greedy(
-            &updater.policy,
+        let eval = crate::evaluate::evaluate_solved(
+            &mut &updater.policy,
             &cfg.env_id,
             cfg.eval_episodes as usize,
             seed,
             give_up_below,
+            cfg.reward_threshold,
+            confirm_episodes(cfg),
         )
         .map_err(anyhow::Error::msg)?;
         log.add_eval(eval);
     }
     Ok(metrics)
+}
+
+/// Confirmation episodes of a solved evaluation (only for the greedy-mean criterion).
+pub fn confirm_episodes(cfg: &PpoConfig) -> usize {
+    if cfg.solved_criterion == SolvedCriterion::GreedyMean {
+        cfg.confirm_episodes as usize
+    } else {
+        0
+    }
 }
 
 /// The threshold below which an evaluation may stop early, if it may.

@@ -6,7 +6,9 @@ use crate::background_eval::{BackgroundEvaluator, EvalJob};
 use crate::batch::{BatchBuilder, Segment};
 use crate::checkpoint;
 use crate::config::{parse_device, PpoConfig};
-use crate::local::{eval_seed, give_up_below, maybe_checkpoint, train_on_batch, training_state};
+use crate::local::{
+    confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, train_on_batch, training_state,
+};
 use crate::network::Policy;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
@@ -142,6 +144,8 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
                 &cfg.env_id,
                 cfg.eval_episodes as usize,
                 give_up_below(cfg),
+                cfg.reward_threshold,
+                confirm_episodes(cfg),
             )
             .map_err(anyhow::Error::msg)?,
         )

@@ -25,6 +25,9 @@ pub struct Summary {
     pub eval_mean_return: Option<f64>,
     pub eval_episodes: usize,
     pub eval_complete: bool,
+    /// Mean of the confirmation over `confirm_episodes` further fresh episodes, when the
+    /// last evaluation reached the threshold and confirmation was asked for.
+    pub confirm_mean_return: Option<f64>,
     /// Rollouts the learner rejected as invalid (see its log for the reasons).
     pub rejected_rollouts: u64,
     /// Rollouts dropped as older than max_policy_lag.
@@ -45,6 +48,7 @@ impl Summary {
             eval_mean_return: eval.map(|e| e.mean).filter(|m| m.is_finite()),
             eval_episodes: eval.map(|e| e.returns.len()).unwrap_or(0),
             eval_complete: eval.map(|e| e.complete).unwrap_or(false),
+            confirm_mean_return: eval.and_then(|e| e.confirm_mean).filter(|m| m.is_finite()),
             rejected_rollouts: log.rejected_rollouts,
             stale_rollouts: log.stale_rollouts,
         }

@@ -315,9 +315,11 @@ impl ActingPolicy for HostPolicy {
     }
 }
 
-impl ActingPolicy for &mut HostPolicy {
+/// A policy borrowed mutably acts as the policy itself (lets a caller lend its policy to
+/// several evaluations in turn).
+impl<T: ActingPolicy + ?Sized> ActingPolicy for &mut T {
     fn arch(&self) -> &PolicyArch {
-        &self.arch
+        (**self).arch()
     }
     fn act(
         &mut self,
@@ -327,8 +329,7 @@ impl ActingPolicy for &mut HostPolicy {
         logits_out: &mut [f32],
         values_out: &mut [f32],
     ) -> Result<(), PolicyError> {
-        self.infer(obs, n, train, logits_out, values_out);
-        Ok(())
+        (**self).act(obs, n, train, logits_out, values_out)
     }
 }
 
