@@ -25,6 +25,14 @@ pub fn log_prob_and_entropy(logits: &Tensor, actions: &Tensor) -> (Tensor, Tenso
     (taken, entropy)
 }
 
+/// Log-probabilities of the taken actions alone, `log_softmax(logits)[a]` `[B]`.
+pub fn log_prob(logits: &Tensor, actions: &Tensor) -> Tensor {
+    logits
+        .log_softmax(-1, Kind::Float)
+        .gather(1, &actions.unsqueeze(1), false)
+        .squeeze_dim(1)
+}
+
 /// Per-sample value loss `[B]` between prediction `v` and target return `R`:
 /// smooth L1 (`0.5 x^2` if `|x| < 1`, else `|x| - 0.5`, with `x = v - R`) or squared error `x^2`.
 /// With `clip = Some(eps)`, PPO's clipped value loss

@@ -6,7 +6,7 @@
 //! several calls per parameter tensor. It follows PyTorch's `torch.optim.Adam` exactly
 //! (tested against tch's stock Adam below).
 
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 /// Adam state for one flat parameter tensor.
 pub struct FlatAdam {
@@ -75,16 +75,16 @@ pub fn annealed_lr(base: f64, env_steps: u64, horizon: u64) -> f64 {
     base * (1.0 - progress)
 }
 
-/// Flattens and concatenates gradients `[P]` in parameter order.
+/// Flattens and concatenates gradients `[P]` in parameter order (one libtorch call).
 pub fn flat_grad(grads: &[Tensor]) -> Tensor {
-    let flat: Vec<Tensor> = grads.iter().map(|g| g.reshape([-1])).collect();
-    Tensor::cat(&flat, 0).to_kind(Kind::Float)
+    Tensor::flatten_dense_tensors(grads)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use tch::nn::OptimizerConfig;
+    use tch::Kind;
 
     /// First step, by hand: m = 0.1 g, v = 0.001 g^2, bias corrections 0.1 and 0.001, so
     /// p -= lr * g / (|g| + eps) = lr * sign(g) (up to eps).

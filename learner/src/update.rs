@@ -72,35 +72,77 @@ impl PpoUpdater {
             if cfg.shuffle {
                 order.shuffle(&mut self.rng);
             }
-            let order_t = cfg
-                .shuffle
-                .then(|| Tensor::from_slice(&order).to_device(self.policy.device()));
+            // One gather of the whole batch per epoch; each minibatch is then a view.
+            let shuffled = cfg.shuffle.then(|| {
+                let perm = Tensor::from_slice(&order).to_device(self.policy.device());
+                [
+                    &batch.obs,
+                    &batch.actions,
+                    &batch.behavior_log_probs,
+                    &batch.returns,
+                    &batch.values,
+                    &advantages,
+                ]
+                .map(|t| t.index_select(0, &perm))
+            });
+            let mut epoch_data: [&Tensor; 6] = match &shuffled {
+                Some(s) => [&s[0], &s[1], &s[2], &s[3], &s[4], &s[5]],
+                None => [
+                    &batch.obs,
+                    &batch.actions,
+                    &batch.behavior_log_probs,
+                    &batch.returns,
+                    &batch.values,
+                    &advantages,
+                ],
+            };
+            // Per-minibatch advantage normalisation for all minibatches of the epoch at once
+            // when they are equal in size (one set of calls instead of one per minibatch).
+            let whole_minibatches =
+                cfg.normalize_advantages == AdvantageNorm::Minibatch && n % mb == 0 && mb > 1;
+            let epoch_adv = whole_minibatches.then(|| {
+                let a = epoch_data[5].view([(n / mb) as i64, mb as i64]);
+                let mean = a.mean_dim(1, true, Kind::Float);
+                let std = a.std_dim(1, true, true);
+                ((a - mean) / (std + 1e-8)).view([n as i64])
+            });
+            if let Some(a) = &epoch_adv {
+                epoch_data[5] = a;
+            }
             let mut epoch_kl = Tensor::zeros([], (Kind::Float, self.policy.device()));
             let mut epoch_steps = 0;
             for start in (0..n).step_by(mb) {
                 let len = mb.min(n - start);
-                let pick = |t: &Tensor| match &order_t {
-                    Some(o) => t.index_select(0, &o.narrow(0, start as i64, len as i64)),
-                    None => t.narrow(0, start as i64, len as i64),
-                };
-                let (mb_obs, mb_actions, mb_old_logp) = (
-                    pick(&batch.obs),
-                    pick(&batch.actions),
-                    pick(&batch.behavior_log_probs),
-                );
-                let (mb_returns, mb_old_values) = (pick(&batch.returns), pick(&batch.values));
-                let mut mb_adv = pick(&advantages);
-                if cfg.normalize_advantages == AdvantageNorm::Minibatch && len > 1 {
+                let pick = |i: usize| epoch_data[i].narrow(0, start as i64, len as i64);
+                let (mb_obs, mb_actions, mb_old_logp) = (pick(0), pick(1), pick(2));
+                let (mb_returns, mb_old_values) = (pick(3), pick(4));
+                let mut mb_adv = pick(5);
+                if cfg.normalize_advantages == AdvantageNorm::Minibatch
+                    && len > 1
+                    && !whole_minibatches
+                {
                     mb_adv = normalized(&mb_adv);
                 }
 
                 let (logits, values) = self.policy.forward(&mb_obs, true);
-                let (new_logp, entropy) = loss::log_prob_and_entropy(&logits, &mb_actions);
+                // Without an entropy bonus the entropy stays out of the graph (it is only
+                // a diagnostic then).
+                let with_entropy = cfg.entropy_coefficient > 0.0;
+                let (new_logp, entropy) = if with_entropy || measure {
+                    let (lp, ent) = loss::log_prob_and_entropy(&logits, &mb_actions);
+                    (lp, Some(if with_entropy { ent } else { ent.detach() }))
+                } else {
+                    (loss::log_prob(&logits, &mb_actions), None)
+                };
                 let log_ratio = &new_logp - &mb_old_logp;
                 let ratio = log_ratio.exp();
                 let surrogate = loss::clipped_surrogate(&ratio, &mb_adv, cfg.epsilon);
-                let policy_loss = -(loss::reduce(&surrogate, cfg.policy_loss_reduction)
-                    + loss::reduce(&entropy, cfg.policy_loss_reduction) * cfg.entropy_coefficient);
+                let mut objective = loss::reduce(&surrogate, cfg.policy_loss_reduction);
+                if let (true, Some(e)) = (with_entropy, &entropy) {
+                    objective = objective
+                        + loss::reduce(e, cfg.policy_loss_reduction) * cfg.entropy_coefficient;
+                }
+                let policy_loss = -objective;
                 let value_loss = loss::reduce(
                     &loss::value_loss(
                         &values,
@@ -128,7 +170,10 @@ impl PpoUpdater {
                             &[
                                 policy_loss.detach(),
                                 value_loss.detach(),
-                                entropy.mean(Kind::Float),
+                                entropy
+                                    .as_ref()
+                                    .expect("computed when measuring")
+                                    .mean(Kind::Float),
                                 kl,
                                 loss::clip_fraction(&ratio, cfg.epsilon),
                             ],
