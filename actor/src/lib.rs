@@ -6,6 +6,8 @@
 //!   inference, writing a rollout's sections in place.
 //! - [`OwnedRollout`]: a rollout in a host buffer with the wire layout (in-process training
 //!   and tests).
+//! - [`run`]: the actor process: follow the run spec, hold the newest weights, publish
+//!   rollouts; [`run::check_spec`] refuses a spec this actor cannot follow.
 //! - [`actor_seed`]: how actor i derives its seed from the run's seed.
 
 pub mod collect;

@@ -2,10 +2,9 @@
 //! iceoryx2 and that tests drive in-process.
 //!
 //! # Layout
-//! - [`config`]: [`PpoConfig`], every hyperparameter with its `--help` line; the `seed`
-//!   (tutorial) and `fast` presets; TOML and flag overrides; validation.
+//! - [`config`]: re-export of the libtorch-free `proxima-config` crate: [`PpoConfig`], every
+//!   hyperparameter with its `--help` line, the `seed` and `fast` presets, validation.
 //! - [`network`]: [`Policy`], the network of `proxima_policy` on libtorch, for training.
-//! - [`config`]: re-export of the `proxima-config` crate.
 //! - [`advantage`]: returns and advantages as pure functions (the tutorial's, and GAE with
 //!   bootstrapping at truncation).
 //! - [`loss`]: the loss terms (clipped surrogate, entropy, value loss, reductions) and the
@@ -14,25 +13,31 @@
 //!   learning-rate schedule.
 //! - [`batch`]: rollouts ([`batch::Segment`]) to the tensors of one update.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update.
+//! - [`evaluate`]: greedy evaluation over fresh episodes, its confirmation; the solved criteria.
 //! - [`background_eval`]: evaluation on its own thread for asynchronous runs.
-//! - [`evaluate`]: greedy evaluation over fresh episodes; the solved criteria.
+//! - [`run_log`]: counters, `metrics.csv`, progress lines and bar, the stop decision.
+//! - [`checkpoint`]: the atomic checkpoint folder and resuming from it.
+//! - [`summary`]: `summary.json`.
+//! - [`plots`]: the three PNG plots of a run.
+//! - [`local`]: in-process training, and the step shared with the learner process.
+//! - [`service`]: the learner process of a distributed run (over `proxima_protocol`).
 
 pub mod advantage;
 pub mod background_eval;
 pub mod batch;
+pub mod checkpoint;
 pub mod evaluate;
+pub mod local;
 pub mod loss;
 pub mod network;
 pub mod optim;
 pub mod plots;
+pub mod run_log;
+pub mod service;
+pub mod summary;
 pub mod update;
 
 pub use config::{PpoConfig, PpoOverrides, Preset};
 pub use network::Policy;
 /// The configuration lives in its own libtorch-free crate (`launch` reads it too).
 pub use proxima_config as config;
-pub mod checkpoint;
-pub mod local;
-pub mod run_log;
-pub mod service;
-pub mod summary;
