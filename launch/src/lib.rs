@@ -144,7 +144,10 @@ pub fn run(args: LaunchArgs) -> i32 {
 
 fn run_inner(args: LaunchArgs) -> Result<i32> {
     // Everything that can be wrong with the arguments is found before any file or process exists.
-    let resume_config = args.resume.as_ref().map(|d| d.join("config.toml"));
+    let resume_config = args
+        .resume
+        .as_ref()
+        .map(|d| d.join(proxima_config::files::CONFIG_FILE));
     let file = resume_config.as_deref().or(args.config.as_deref());
     let cfg = match proxima_config::effective_config(args.preset, file, &args.hyperparameters) {
         Ok(c) => c,
@@ -173,7 +176,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         .unwrap_or_else(|| PathBuf::from("runs").join(&run));
     let checkpoint_state = run_dir
         .join(proxima_config::files::CHECKPOINT_DIR)
-        .join("state.json");
+        .join(proxima_config::files::STATE_FILE);
     if let Some(dir) = &args.resume {
         if !checkpoint_state.exists() {
             eprintln!(
@@ -199,7 +202,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     proxima_protocol::claim_run(&run).with_context(|| format!("cannot start run '{run}'"))?;
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
-    let config_path = run_dir.join("config.toml");
+    let config_path = run_dir.join(proxima_config::files::CONFIG_FILE);
     proxima_policy::checkpoint::atomic_write(&config_path, cfg.to_toml().as_bytes())
         .with_context(|| format!("cannot write {}", config_path.display()))?;
     let in_process = cfg.advantage == AdvantageKind::EpisodeReturns;

@@ -5,6 +5,7 @@ use crate::advantage::{self, GaeInput};
 use crate::config::PpoConfig;
 use crate::loss::explained_variance;
 use crate::network::{NetworkError as PolicyError, Policy};
+use proxima_protocol::{RolloutLayout, RolloutSections};
 use tch::{Kind, Tensor};
 
 /// One rollout as the learner reads it: `T` steps of `E` environments, every `[T * E]`
@@ -32,7 +33,24 @@ pub struct Segment<'a> {
     pub final_observations: &'a [f32],
 }
 
-impl Segment<'_> {
+impl<'a> Segment<'a> {
+    /// A rollout as it travels (shared memory or an owned buffer of the same layout).
+    pub fn from_sections(layout: &RolloutLayout, s: &RolloutSections<'a>) -> Self {
+        Segment {
+            num_steps: layout.num_steps() as usize,
+            num_envs: layout.num_envs() as usize,
+            obs_dim: layout.obs_dim() as usize,
+            observations: s.observations,
+            actions: s.actions,
+            behavior_log_probs: s.behavior_log_probs,
+            behavior_values: s.behavior_values,
+            rewards: s.rewards,
+            terminated: s.terminated,
+            truncated: s.truncated,
+            final_observations: s.final_observations,
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.num_steps * self.num_envs
     }

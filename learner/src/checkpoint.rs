@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use tch::Tensor;
 
 pub use crate::config::files::CHECKPOINT_DIR;
-const STATE_FILE: &str = "state.json";
+use crate::config::files::{METRICS_FILE, STATE_FILE};
 const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 
 /// Counters saved with a checkpoint (`state.json`).
@@ -219,7 +219,7 @@ pub fn restore_adam(adam: &mut FlatAdam, loaded: &Loaded) {
 /// counters do. Removes a stale `summary.json`.
 pub fn prepare_resume(run_dir: &Path) -> Result<Loaded, CheckpointError> {
     let loaded = load(run_dir)?;
-    let csv = run_dir.join("metrics.csv");
+    let csv = run_dir.join(METRICS_FILE);
     if let Ok(text) = std::fs::read_to_string(&csv) {
         let mut kept: Vec<&str> = Vec::new();
         for (i, line) in text.lines().enumerate() {

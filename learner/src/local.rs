@@ -5,7 +5,7 @@
 
 use crate::batch::{build_episode_batch, build_gae_batch, Segment};
 use crate::checkpoint::{self, TrainingState};
-use crate::config::{parse_device, AdvantageKind, PpoConfig, SolvedCriterion};
+use crate::config::{files, parse_device, AdvantageKind, PpoConfig, SolvedCriterion};
 use crate::network::Policy;
 use crate::optim::annealed_lr;
 use crate::run_log::{RunLog, StopReason};
@@ -24,6 +24,83 @@ pub fn eval_seed(run_seed: u64, k: u64) -> u64 {
         .wrapping_add(k * 10_000)
 }
 
+/// What a training run starts from, in-process or as the learner process.
+pub struct RunStart {
+    /// The network (resumed from the checkpoint when asked) and its optimizer.
+    pub updater: PpoUpdater,
+    /// The run log over the run directory's metrics file, with a resumed run's counters.
+    pub log: RunLog,
+    pub obs_dim: usize,
+    pub num_actions: usize,
+    pub device: tch::Device,
+    /// The policy version of the checkpoint a resumed run continues from.
+    pub resumed_version: Option<u64>,
+}
+
+/// Builds the network for `cfg`'s environment (seeded), prepares `run_dir` (its
+/// configuration file; a fresh metrics file, or the checkpoint to resume from) and opens
+/// the run log.
+pub fn start_run(
+    cfg: &PpoConfig,
+    run_dir: Option<&Path>,
+    resume: bool,
+    quiet: bool,
+) -> Result<RunStart> {
+    let device =
+        crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
+    let env = proxima_envs::make(&cfg.env_id)?;
+    let obs_dim = env.spec().observation_space.dim();
+    let num_actions = match env.spec().action_space {
+        proxima_envs::Space::Discrete { n } => n,
+        _ => anyhow::bail!(
+            "{} has a continuous action space; only discrete actions are trained so far",
+            cfg.env_id
+        ),
+    };
+    tch::manual_seed(cfg.seed as i64);
+    let policy = Policy::new(&cfg.policy_arch(obs_dim, num_actions), device)?;
+    let mut updater = PpoUpdater::new(policy, cfg);
+    let mut resumed = None;
+    if let Some(dir) = run_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating run directory {}", dir.display()))?;
+        std::fs::write(dir.join(files::CONFIG_FILE), cfg.to_toml())?;
+        if resume {
+            let loaded = checkpoint::prepare_resume(dir)
+                .with_context(|| format!("cannot resume from {}", dir.display()))?;
+            checkpoint::restore_updater(&mut updater, &loaded)?;
+            resumed = Some(loaded);
+        } else {
+            // A fresh start in a used directory starts a fresh metrics file.
+            let _ = std::fs::remove_file(dir.join(files::METRICS_FILE));
+        }
+    } else if resume {
+        anyhow::bail!("resuming needs a run directory");
+    }
+    let mut log = RunLog::new(
+        cfg,
+        run_dir.map(|d| d.join(files::METRICS_FILE)).as_deref(),
+        quiet,
+    )?;
+    if let Some(l) = &resumed {
+        log.restore(&l.state);
+        if !quiet {
+            println!(
+                "learner: resuming at update {}, {} environment steps",
+                l.state.updates, l.state.env_steps
+            );
+        }
+    }
+    Ok(RunStart {
+        updater,
+        log,
+        obs_dim,
+        num_actions,
+        device,
+        resumed_version: resumed.map(|l| l.state.policy_version),
+    })
+}
+
 /// Trains until solved, a budget is spent or `stop()` says so (checked once per update). With `run_dir`, writes
 /// `metrics.csv`, `config.toml`, checkpoints and `summary.json` there.
 pub fn train_in_process(
@@ -34,50 +111,13 @@ pub fn train_in_process(
     resume: bool,
 ) -> Result<Summary> {
     cfg.validate().map_err(anyhow::Error::msg)?;
-    let device =
-        crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
-    tch::manual_seed(cfg.seed as i64);
-    let spec = proxima_envs::make(&cfg.env_id)?.spec().clone();
-    let (obs_dim, num_actions) = (
-        spec.observation_space.dim(),
-        match spec.action_space {
-            proxima_envs::Space::Discrete { n } => n,
-            _ => anyhow::bail!(
-                "{} has a continuous action space; only discrete actions are trained so far",
-                cfg.env_id
-            ),
-        },
-    );
-    let arch = cfg.policy_arch(obs_dim, num_actions);
-    let policy = Policy::new(&arch, device)?;
-    let mut updater = PpoUpdater::new(policy, cfg);
-    if let Some(dir) = run_dir {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating run directory {}", dir.display()))?;
-        std::fs::write(dir.join("config.toml"), cfg.to_toml())?;
-    }
-    let resumed = match (resume, run_dir) {
-        (true, Some(dir)) => {
-            let loaded = checkpoint::prepare_resume(dir)
-                .with_context(|| format!("cannot resume from {}", dir.display()))?;
-            checkpoint::restore_updater(&mut updater, &loaded)?;
-            Some(loaded)
-        }
-        (true, None) => anyhow::bail!("resuming needs a run directory"),
-        _ => None,
-    };
-    if let (None, Some(dir)) = (&resumed, run_dir) {
-        // A fresh start in a used directory starts a fresh metrics file.
-        let _ = std::fs::remove_file(dir.join("metrics.csv"));
-    }
-    let mut log = RunLog::new(
-        cfg,
-        run_dir.map(|d| d.join("metrics.csv")).as_deref(),
-        quiet,
-    )?;
-    if let Some(l) = &resumed {
-        log.restore(&l.state);
-    }
+    let RunStart {
+        mut updater,
+        mut log,
+        obs_dim,
+        num_actions,
+        ..
+    } = start_run(cfg, run_dir, resume, quiet)?;
     let act_with_dropout = cfg.dropout > 0.0;
     let reason = match cfg.advantage {
         AdvantageKind::Gae => {
@@ -101,7 +141,10 @@ pub fn train_in_process(
                     log.env_steps += (t * e) as u64;
                     log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
                 }
-                let segments: Vec<Segment<'_>> = rollouts.iter().map(|r| r.segment()).collect();
+                let segments: Vec<Segment<'_>> = rollouts
+                    .iter()
+                    .map(|r| Segment::from_sections(r.layout(), &r.sections()))
+                    .collect();
                 let batch = build_gae_batch(&updater.policy, &segments, cfg)?;
                 let metrics =
                     train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()), true)?;
@@ -256,30 +299,7 @@ pub fn training_state(cfg: &PpoConfig, updater: &PpoUpdater, log: &RunLog) -> Tr
     }
 }
 
-/// Views of the actor crate's owned buffers as the learner's [`Segment`].
-trait AsSegment {
-    fn segment(&self) -> Segment<'_>;
-}
-
-impl AsSegment for OwnedRollout {
-    fn segment(&self) -> Segment<'_> {
-        let s = self.sections();
-        Segment {
-            num_steps: self.layout().num_steps() as usize,
-            num_envs: self.layout().num_envs() as usize,
-            obs_dim: self.layout().obs_dim() as usize,
-            observations: s.observations,
-            actions: s.actions,
-            behavior_log_probs: s.behavior_log_probs,
-            behavior_values: s.behavior_values,
-            rewards: s.rewards,
-            terminated: s.terminated,
-            truncated: s.truncated,
-            final_observations: s.final_observations,
-        }
-    }
-}
-
+/// A whole episode as the learner's [`Segment`] (one environment, no bootstrap row).
 trait EpisodeSegment {
     fn segment(&self, obs_dim: usize) -> Segment<'_>;
 }

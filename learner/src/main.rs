@@ -55,10 +55,10 @@ fn main() {
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&args.run));
     // A resumed run starts from the configuration it was saved with (flags still override it).
-    let config_file = args
-        .config
-        .clone()
-        .or_else(|| args.resume.then(|| run_dir.join("config.toml")));
+    let config_file = args.config.clone().or_else(|| {
+        args.resume
+            .then(|| run_dir.join(proxima_learner::config::files::CONFIG_FILE))
+    });
     let cfg = match proxima_learner::config::effective_config(
         args.preset,
         config_file.as_deref(),

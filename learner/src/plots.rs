@@ -111,7 +111,7 @@ pub fn read_metrics(path: &Path) -> Result<PlotData, String> {
 /// `losses.png` into `run_dir`; returns their paths. `reward_threshold` is drawn as a
 /// horizontal line on both return plots.
 pub fn write_plots(run_dir: &Path, reward_threshold: f64) -> Result<Vec<PathBuf>, String> {
-    let data = read_metrics(&run_dir.join("metrics.csv"))?;
+    let data = read_metrics(&run_dir.join(crate::config::files::METRICS_FILE))?;
     let paths = [TRAIN_RETURNS_PNG, TEST_RETURNS_PNG, LOSSES_PNG].map(|f| run_dir.join(f));
     register_fonts()?;
     let with_path = |p: &Path, e: String| format!("{}: {e}", p.display());

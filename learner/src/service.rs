@@ -5,15 +5,14 @@
 use crate::background_eval::{BackgroundEvaluator, EvalJob};
 use crate::batch::{BatchBuilder, Segment};
 use crate::checkpoint;
-use crate::config::{parse_device, PpoConfig};
+use crate::config::PpoConfig;
 use crate::local::{
-    confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, train_on_batch, training_state,
+    confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, start_run, train_on_batch,
+    training_state, RunStart,
 };
-use crate::network::Policy;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
-use crate::update::PpoUpdater;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use proxima_protocol::{
     open_node, shutdown, unix_ms_now, ControlPublisher, Received, RejectionCounts,
     RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidationContext,
@@ -48,48 +47,17 @@ pub fn segments_per_version(cfg: &PpoConfig, num_actors: u32) -> u32 {
 
 /// Runs the learner of a distributed run to its end.
 pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
-    let device =
-        crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
     let learner_start = unix_ms_now();
     let node = open_node(&opts.run, "learner")?;
-    let env = proxima_envs::make(&cfg.env_id)?;
-    let obs_dim = env.spec().observation_space.dim();
-    let num_actions = match env.spec().action_space {
-        proxima_envs::Space::Discrete { n } => n,
-        _ => anyhow::bail!(
-            "{} has a continuous action space; only discrete actions are trained so far",
-            cfg.env_id
-        ),
-    };
-    tch::manual_seed(cfg.seed as i64);
-    let arch = cfg.policy_arch(obs_dim, num_actions);
-    let policy = Policy::new(&arch, device)?;
-    let mut updater = PpoUpdater::new(policy, cfg);
-    std::fs::create_dir_all(&opts.run_dir)
-        .with_context(|| format!("creating {}", opts.run_dir.display()))?;
-    std::fs::write(opts.run_dir.join("config.toml"), cfg.to_toml())?;
-    let resumed = if opts.resume {
-        let loaded = checkpoint::prepare_resume(&opts.run_dir)
-            .with_context(|| format!("cannot resume from {}", opts.run_dir.display()))?;
-        checkpoint::restore_updater(&mut updater, &loaded)?;
-        Some(loaded)
-    } else {
-        None
-    };
-    if resumed.is_none() {
-        // A fresh start in a used directory starts a fresh metrics file.
-        let _ = std::fs::remove_file(opts.run_dir.join("metrics.csv"));
-    }
-    let mut log = RunLog::new(cfg, Some(&opts.run_dir.join("metrics.csv")), opts.quiet)?;
-    if let Some(l) = &resumed {
-        log.restore(&l.state);
-        if !opts.quiet {
-            println!(
-                "learner: resuming at update {}, {} environment steps",
-                l.state.updates, l.state.env_steps
-            );
-        }
-    }
+    let RunStart {
+        mut updater,
+        mut log,
+        obs_dim,
+        num_actions,
+        device,
+        resumed_version,
+    } = start_run(cfg, Some(&opts.run_dir), opts.resume, opts.quiet)?;
+    let arch = updater.policy.arch().clone();
 
     let spec = RunSpec {
         protocol_version: PROTOCOL_VERSION,
@@ -115,7 +83,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
     let mut rollouts = RolloutSubscriber::new(&node)?;
     let mut ready = RolloutReadyListener::new(&node)?;
     let mut host_weights = vec![0f32; arch.num_params()];
-    let mut version = resumed.as_ref().map_or(0, |l| l.state.policy_version);
+    let mut version = resumed_version.unwrap_or(0);
     updater.policy.pack_into(&mut host_weights)?;
     spec_pub.publish(&spec)?;
     weights_pub.publish(version, &host_weights)?;
@@ -216,19 +184,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
                             continue;
                         }
                         lag_sum += lag;
-                        let seg = Segment {
-                            num_steps: layout.num_steps() as usize,
-                            num_envs: layout.num_envs() as usize,
-                            obs_dim,
-                            observations: sections.observations,
-                            actions: sections.actions,
-                            behavior_log_probs: sections.behavior_log_probs,
-                            behavior_values: sections.behavior_values,
-                            rewards: sections.rewards,
-                            terminated: sections.terminated,
-                            truncated: sections.truncated,
-                            final_observations: sections.final_observations,
-                        };
+                        let seg = Segment::from_sections(&layout, &sections);
                         builder.push(&updater.policy, &seg, (h.actor_id, h.seq), cfg)?;
                     }
                 }

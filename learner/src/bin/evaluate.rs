@@ -196,7 +196,7 @@ fn play_episode(policy: &Policy, seed: u64) -> Result<Vec<[f64; 4]>> {
 /// The reward threshold that a run trained against, from its config.toml (475, CartPole-v1's,
 /// when the file or the key is missing).
 fn threshold_of_run(run_dir: &Path) -> Result<f64> {
-    let path = run_dir.join("config.toml");
+    let path = run_dir.join(proxima_learner::config::files::CONFIG_FILE);
     let Ok(text) = std::fs::read_to_string(&path) else {
         return Ok(475.0);
     };
