@@ -12,7 +12,10 @@
 //! - [`optim`]: Adam on the flat parameter buffer, global gradient-norm clipping, the
 //!   learning-rate schedule.
 //! - [`batch`]: rollouts ([`batch::Segment`]) to the tensors of one update.
-//! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update.
+//! - [`analytic`]: the PPO loss's gradient in closed form (no autograd), the fast path of
+//!   every network without dropout.
+//! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update, with
+//!   the autograd gradient as the specification.
 //! - [`evaluate`]: greedy evaluation over fresh episodes, its confirmation; the solved criteria.
 //! - [`background_eval`]: evaluation on its own thread for asynchronous runs.
 //! - [`run_log`]: counters, `metrics.csv`, progress lines and bar, the stop decision.
@@ -23,6 +26,7 @@
 //! - [`service`]: the learner process of a distributed run (over `proxima_protocol`).
 
 pub mod advantage;
+pub mod analytic;
 pub mod background_eval;
 pub mod batch;
 pub mod checkpoint;

@@ -1,5 +1,6 @@
 //! One PPO update: `ppo_steps` epochs over minibatches of the batch, read top to bottom.
 
+use crate::analytic::{self, AnalyticGrad, Minibatch};
 use crate::batch::Batch;
 use crate::config::{AdvantageNorm, PpoConfig};
 use crate::loss;
@@ -40,13 +41,34 @@ pub struct PpoUpdater {
     pub policy: Policy,
     pub adam: FlatAdam,
     rng: rand::rngs::StdRng,
+    /// The closed-form gradient ([`crate::analytic`]) where it covers the network; autograd
+    /// otherwise.
+    analytic: Option<AnalyticGrad>,
 }
 
 impl PpoUpdater {
     pub fn new(policy: Policy, cfg: &PpoConfig) -> Self {
         let adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
         let rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_0f_u64.rotate_left(17));
-        Self { policy, adam, rng }
+        let analytic = AnalyticGrad::supports(&policy).then(|| AnalyticGrad::new(&policy));
+        Self {
+            policy,
+            adam,
+            rng,
+            analytic,
+        }
+    }
+
+    /// The same updater with the autograd gradient whatever the network (the specification
+    /// the closed form is tested against).
+    pub fn with_autograd(mut self) -> Self {
+        self.analytic = None;
+        self
+    }
+
+    /// Whether gradients are taken in closed form rather than by autograd.
+    pub fn uses_analytic_gradient(&self) -> bool {
+        self.analytic.is_some()
     }
 
     /// Runs the epochs of one update on `batch` at learning rate `lr`.
@@ -57,7 +79,7 @@ impl PpoUpdater {
         if cfg.normalize_advantages == AdvantageNorm::Batch && n > 1 {
             advantages = normalized(&advantages);
         }
-        let clip_value = cfg.clip_value_loss.then_some(cfg.epsilon);
+        let num_actions = self.policy.arch().num_actions as i64;
         let mut order: Vec<i64> = (0..n as i64).collect();
         // Sums over gradient steps of [policy loss, value loss, entropy, approx KL, clip fraction].
         let mut sums = Tensor::zeros([5], (Kind::Float, self.policy.device()));
@@ -72,123 +94,74 @@ impl PpoUpdater {
             if cfg.shuffle {
                 order.shuffle(&mut self.rng);
             }
-            // One gather of the whole batch per epoch; each minibatch is then a view.
-            let shuffled = cfg.shuffle.then(|| {
+            // One gather of the whole batch per epoch, one split into minibatch views.
+            let epoch_data = [
+                &batch.obs,
+                &batch.actions,
+                &batch.behavior_log_probs,
+                &batch.returns,
+                &batch.values,
+                &advantages,
+            ];
+            let mut epoch_data = if cfg.shuffle {
                 let perm = Tensor::from_slice(&order).to_device(self.policy.device());
-                [
-                    &batch.obs,
-                    &batch.actions,
-                    &batch.behavior_log_probs,
-                    &batch.returns,
-                    &batch.values,
-                    &advantages,
-                ]
-                .map(|t| t.index_select(0, &perm))
-            });
-            let mut epoch_data: [&Tensor; 6] = match &shuffled {
-                Some(s) => [&s[0], &s[1], &s[2], &s[3], &s[4], &s[5]],
-                None => [
-                    &batch.obs,
-                    &batch.actions,
-                    &batch.behavior_log_probs,
-                    &batch.returns,
-                    &batch.values,
-                    &advantages,
-                ],
+                epoch_data.map(|t| t.index_select(0, &perm))
+            } else {
+                epoch_data.map(|t| t.shallow_clone())
             };
             // Per-minibatch advantage normalisation for all minibatches of the epoch at once
             // when they are equal in size (one set of calls instead of one per minibatch).
             let whole_minibatches =
                 cfg.normalize_advantages == AdvantageNorm::Minibatch && n % mb == 0 && mb > 1;
-            let epoch_adv = whole_minibatches.then(|| {
+            if whole_minibatches {
                 let a = epoch_data[5].view([(n / mb) as i64, mb as i64]);
                 let mean = a.mean_dim(1, true, Kind::Float);
                 let std = a.std_dim(1, true, true);
-                ((a - mean) / (std + 1e-8)).view([n as i64])
-            });
-            if let Some(a) = &epoch_adv {
-                epoch_data[5] = a;
+                epoch_data[5] = ((a - mean) / (std + 1e-8)).view([n as i64]);
             }
-            let mut epoch_kl = Tensor::zeros([], (Kind::Float, self.policy.device()));
+            let onehot = epoch_data[1].one_hot(num_actions).to_kind(Kind::Float);
+            let split = |t: &Tensor| t.split(mb as i64, 0).into_iter();
+            let mut parts = epoch_data.each_ref().map(split);
+            let mut onehot_parts = split(&onehot);
+            let mut epoch_kl = 0.0;
             let mut epoch_steps = 0;
-            for start in (0..n).step_by(mb) {
-                let len = mb.min(n - start);
-                let pick = |i: usize| epoch_data[i].narrow(0, start as i64, len as i64);
-                let (mb_obs, mb_actions, mb_old_logp) = (pick(0), pick(1), pick(2));
-                let (mb_returns, mb_old_values) = (pick(3), pick(4));
-                let mut mb_adv = pick(5);
-                if cfg.normalize_advantages == AdvantageNorm::Minibatch
-                    && len > 1
-                    && !whole_minibatches
-                {
-                    mb_adv = normalized(&mb_adv);
-                }
-
-                let (logits, values) = self.policy.forward(&mb_obs, true);
-                // Without an entropy bonus the entropy stays out of the graph (it is only
-                // a diagnostic then).
-                let with_entropy = cfg.entropy_coefficient > 0.0;
-                let (new_logp, entropy) = if with_entropy || measure {
-                    let (lp, ent) = loss::log_prob_and_entropy(&logits, &mb_actions);
-                    (lp, Some(if with_entropy { ent } else { ent.detach() }))
-                } else {
-                    (loss::log_prob(&logits, &mb_actions), None)
+            while let Some(obs) = parts[0].next() {
+                let mut next = |i: usize| parts[i].next().expect("split alike");
+                let mut minibatch = Minibatch {
+                    obs,
+                    actions: next(1),
+                    behavior_log_probs: next(2),
+                    returns: next(3),
+                    old_values: next(4),
+                    advantages: next(5),
+                    actions_onehot: onehot_parts.next().expect("split alike"),
                 };
-                let log_ratio = &new_logp - &mb_old_logp;
-                let ratio = log_ratio.exp();
-                let surrogate = loss::clipped_surrogate(&ratio, &mb_adv, cfg.epsilon);
-                let mut objective = loss::reduce(&surrogate, cfg.policy_loss_reduction);
-                if let (true, Some(e)) = (with_entropy, &entropy) {
-                    objective = objective
-                        + loss::reduce(e, cfg.policy_loss_reduction) * cfg.entropy_coefficient;
+                if cfg.normalize_advantages == AdvantageNorm::Minibatch
+                    && !whole_minibatches
+                    && minibatch.advantages.size()[0] > 1
+                {
+                    minibatch.advantages = normalized(&minibatch.advantages);
                 }
-                let policy_loss = -objective;
-                let value_loss = loss::reduce(
-                    &loss::value_loss(
-                        &values,
-                        &mb_returns,
-                        &mb_old_values,
-                        cfg.value_loss,
-                        clip_value,
-                    ),
-                    cfg.value_loss_reduction,
-                );
-                let total = &policy_loss + &value_loss * cfg.value_coefficient;
-
-                let grads = Tensor::run_backward(&[&total], self.policy.parameters(), false, false);
-                let grad = flat_grad(&grads);
+                let (grad, terms) = match &mut self.analytic {
+                    Some(analytic) => analytic.loss_and_grad(&minibatch, cfg, measure),
+                    None => autograd_loss_and_grad(&self.policy, &minibatch, cfg, measure),
+                };
                 if cfg.max_grad_norm > 0.0 {
                     grad_norm_sum += clip_grad_norm(&grad, cfg.max_grad_norm);
                 }
                 self.adam.step(self.policy.flat(), &grad, lr);
-
-                if measure {
-                    tch::no_grad(|| {
-                        let kl = loss::approx_kl(&log_ratio);
-                        epoch_kl += &kl;
-                        sums += Tensor::stack(
-                            &[
-                                policy_loss.detach(),
-                                value_loss.detach(),
-                                entropy
-                                    .as_ref()
-                                    .expect("computed when measuring")
-                                    .mean(Kind::Float),
-                                kl,
-                                loss::clip_fraction(&ratio, cfg.epsilon),
-                            ],
-                            0,
-                        );
-                    });
+                if let Some(terms) = terms {
+                    if cfg.target_kl > 0.0 {
+                        epoch_kl += terms.double_value(&[3]);
+                    }
+                    sums += terms;
                     measured += 1;
                 }
                 steps += 1;
                 epoch_steps += 1;
             }
             epochs += 1;
-            if cfg.target_kl > 0.0
-                && epoch_kl.double_value(&[]) / epoch_steps as f64 > cfg.target_kl
-            {
+            if cfg.target_kl > 0.0 && epoch_kl / epoch_steps as f64 > cfg.target_kl {
                 break;
             }
         }
@@ -212,6 +185,58 @@ impl PpoUpdater {
             gradient_steps: steps,
         }
     }
+}
+
+/// The loss of one minibatch and its flat gradient `[P]` by autograd, with the loss terms
+/// of [`analytic::loss_terms`] when `measure`.
+pub fn autograd_loss_and_grad(
+    policy: &Policy,
+    mb: &Minibatch,
+    cfg: &PpoConfig,
+    measure: bool,
+) -> (Tensor, Option<Tensor>) {
+    let (logits, values) = policy.forward(&mb.obs, true);
+    // Without an entropy bonus the entropy stays out of the graph (it is only a diagnostic
+    // then).
+    let with_entropy = cfg.entropy_coefficient > 0.0;
+    let (new_logp, entropy) = if with_entropy || measure {
+        let (lp, ent) = loss::log_prob_and_entropy(&logits, &mb.actions);
+        (lp, Some(if with_entropy { ent } else { ent.detach() }))
+    } else {
+        (loss::log_prob(&logits, &mb.actions), None)
+    };
+    let log_ratio = &new_logp - &mb.behavior_log_probs;
+    let ratio = log_ratio.exp();
+    let surrogate = loss::clipped_surrogate(&ratio, &mb.advantages, cfg.epsilon);
+    let mut objective = loss::reduce(&surrogate, cfg.policy_loss_reduction);
+    if let (true, Some(e)) = (with_entropy, &entropy) {
+        objective =
+            objective + loss::reduce(e, cfg.policy_loss_reduction) * cfg.entropy_coefficient;
+    }
+    let clip_value = cfg.clip_value_loss.then_some(cfg.epsilon);
+    let value_loss = loss::value_loss(
+        &values,
+        &mb.returns,
+        &mb.old_values,
+        cfg.value_loss,
+        clip_value,
+    );
+    let total =
+        -objective + loss::reduce(&value_loss, cfg.value_loss_reduction) * cfg.value_coefficient;
+    let grads = Tensor::run_backward(&[&total], policy.parameters(), false, false);
+    let terms = measure.then(|| {
+        tch::no_grad(|| {
+            analytic::loss_terms(
+                cfg,
+                &surrogate.detach(),
+                &entropy.as_ref().expect("computed when measuring").detach(),
+                &value_loss.detach(),
+                &log_ratio.detach(),
+                &ratio.detach(),
+            )
+        })
+    });
+    (flat_grad(&grads), terms)
 }
 
 /// `(x - mean) / (std + 1e-8)` with the unbiased std, as PPO implementations normalise advantages.
