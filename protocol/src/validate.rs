@@ -7,7 +7,7 @@
 
 use std::fmt;
 
-use crate::layout::RolloutLayout;
+use crate::layout::{RolloutLayout, RolloutSections};
 use crate::wire::RolloutHeader;
 use crate::PROTOCOL_VERSION;
 
@@ -212,13 +212,81 @@ pub fn validate_rollout(
     if header.policy_version > ctx.current_policy_version {
         return Err(Rejection::FuturePolicyVersion);
     }
+    let num_actions = ctx.num_actions as f32;
+    let obs_dim = layout.obs_dim() as usize;
+    // The common case, a valid rollout, in one vectorized pass; any doubt goes to the
+    // check-by-check pass, which names the first failed check.
+    let ended = match values_valid(&s, payload, num_actions, obs_dim) {
+        Some(ended) => ended,
+        None => first_bad_value(&s, payload, num_actions, obs_dim)?,
+    };
+    if ended != u64::from(header.num_episodes) {
+        return Err(Rejection::EpisodeCountMismatch);
+    }
+    if s.episode_lengths
+        .iter()
+        .any(|n| n.fract() != 0.0 || *n < 1.0 || *n > MAX_EPISODE_LENGTH)
+    {
+        return Err(Rejection::BadEpisodeLength);
+    }
+    Ok(())
+}
+
+/// Whether no element of `xs` is `bad`: an OR over blocks of 64 without branches (which
+/// the compiler vectorizes), stopping at the first block with a hit.
+fn none_is(xs: &[f32], bad: impl Fn(f32) -> bool) -> bool {
+    xs.chunks(64)
+        .all(|block| !block.iter().fold(false, |acc, &v| acc | bad(v)))
+}
+
+/// The value checks of [`validate_rollout`] (finite, actions, flags, log-probs, final
+/// observations) in one pass written for speed: `Some(number of ended steps)` when all pass,
+/// `None` when any fails (then [`first_bad_value`] says which). A 32 KiB rollout took about
+/// 10 µs check by check and short-circuiting, most of a rollout's delivery time.
+fn values_valid(
+    s: &RolloutSections<'_>,
+    payload: &[f32],
+    num_actions: f32,
+    obs_dim: usize,
+) -> Option<u64> {
+    let ok = none_is(payload, |v| !v.is_finite())
+        // Finite by now, so the integer cast is exact for integers in range.
+        && none_is(s.actions, |a| !(a >= 0.0 && a < num_actions && (a as i32) as f32 == a))
+        && none_is(s.terminated, |v| !(v == 0.0 || v == 1.0))
+        && none_is(s.truncated, |v| !(v == 0.0 || v == 1.0))
+        && none_is(s.behavior_log_probs, |lp| lp > LOG_PROB_TOLERANCE);
+    if !ok {
+        return None;
+    }
+    let mut ended = 0u64;
+    let mut stray = false;
+    for ((term, trunc), final_obs) in s
+        .terminated
+        .iter()
+        .zip(s.truncated)
+        .zip(s.final_observations.chunks_exact(obs_dim))
+    {
+        let end = *term == 1.0 || *trunc == 1.0;
+        ended += end as u64;
+        stray |= !end & final_obs.iter().fold(false, |acc, v| acc | (*v != 0.0));
+    }
+    (!stray).then_some(ended)
+}
+
+/// The value checks of [`validate_rollout`] one by one, in its documented order: the first
+/// that fails, or the number of ended steps.
+fn first_bad_value(
+    s: &RolloutSections<'_>,
+    payload: &[f32],
+    num_actions: f32,
+    obs_dim: usize,
+) -> Result<u64, Rejection> {
     if !payload.iter().all(|v| v.is_finite()) {
         return Err(Rejection::NonFinite);
     }
     if s.actions.iter().any(|a| a.fract() != 0.0) {
         return Err(Rejection::NonIntegerAction);
     }
-    let num_actions = ctx.num_actions as f32;
     if s.actions.iter().any(|a| *a < 0.0 || *a >= num_actions) {
         return Err(Rejection::ActionOutOfRange);
     }
@@ -232,7 +300,6 @@ pub fn validate_rollout(
     {
         return Err(Rejection::PositiveLogProb);
     }
-    let obs_dim = layout.obs_dim() as usize;
     let mut ended: u64 = 0;
     for ((term, trunc), final_obs) in s
         .terminated
@@ -246,16 +313,7 @@ pub fn validate_rollout(
             return Err(Rejection::FinalObservationWithoutEnd);
         }
     }
-    if ended != u64::from(header.num_episodes) {
-        return Err(Rejection::EpisodeCountMismatch);
-    }
-    if s.episode_lengths
-        .iter()
-        .any(|n| n.fract() != 0.0 || *n < 1.0 || *n > MAX_EPISODE_LENGTH)
-    {
-        return Err(Rejection::BadEpisodeLength);
-    }
-    Ok(())
+    Ok(ended)
 }
 
 #[cfg(test)]
@@ -451,6 +509,33 @@ mod tests {
         for (i, r) in Rejection::ALL.iter().enumerate() {
             assert_eq!(r.index(), i);
         }
+    }
+
+    /// The vectorized pass and the check-by-check pass agree on every input: valid
+    /// rollouts with up to three random values changed (NaNs, fractions, negatives, flags).
+    #[test]
+    fn fast_pass_agrees_with_check_by_check() {
+        let mut rng = XorShift(0x2545_F491_4F6C_DD1D);
+        let c = ctx();
+        let (mut outcomes, mut valid) = (std::collections::HashSet::new(), 0);
+        for _ in 0..20_000 {
+            let (_, mut payload) = good();
+            for _ in 0..rng.next() % 4 {
+                let at = (rng.next() % payload.len() as u64) as usize;
+                payload[at] = rng.f32();
+            }
+            let s = c.layout.split(&payload, 1).unwrap();
+            let fast = values_valid(&s, &payload, 2.0, D as usize);
+            let slow = first_bad_value(&s, &payload, 2.0, D as usize);
+            assert_eq!(fast, slow.ok(), "{payload:?}");
+            valid += fast.is_some() as u32;
+            outcomes.insert(slow);
+        }
+        // Both sides are reached, and most kinds of bad value.
+        assert!(
+            valid > 1000 && outcomes.len() >= 6,
+            "{valid} valid, {outcomes:?}"
+        );
     }
 
     struct XorShift(u64);
