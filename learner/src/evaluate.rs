@@ -76,13 +76,7 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     let mut actions = vec![0i64; episodes];
     while remaining > 0 {
         policy
-            .act(
-                envs.observations(),
-                episodes,
-                false,
-                &mut logits,
-                &mut values,
-            )
+            .act_logits(envs.observations(), episodes, &mut logits, &mut values)
             .map_err(|e| e.to_string())?;
         for (i, act) in actions.iter_mut().enumerate() {
             *act = sampling::greedy(&logits[i * a..(i + 1) * a]) as i64;

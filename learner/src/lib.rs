@@ -42,6 +42,19 @@ pub mod summary;
 pub mod update;
 
 pub use config::{PpoConfig, PpoOverrides, Preset};
+
+/// Ends the process with `code` once the run's work is done, without running libtorch's
+/// static destructors: they deregister thousands of operators and take about 0.12 s of the
+/// 0.36 s a bare libtorch process lives, time a user waits for after the run has ended.
+/// Everything proxima writes is closed (and so in the kernel's hands) before this is called;
+/// only stdout and stderr are flushed here.
+pub fn exit_now(code: i32) -> ! {
+    use std::io::Write;
+    let _ = std::io::stdout().flush();
+    let _ = std::io::stderr().flush();
+    // SAFETY: _exit ends the process at once; no Rust state is used afterwards.
+    unsafe { libc::_exit(code) }
+}
 pub use network::Policy;
 /// The configuration lives in its own libtorch-free crate (`launch` reads it too).
 pub use proxima_config as config;

@@ -67,19 +67,19 @@ fn main() {
         Ok(c) => c,
         Err(e) => {
             eprintln!("learner: error: {e}");
-            std::process::exit(2);
+            proxima_learner::exit_now(2);
         }
     };
     if let Err(e) = proxima_protocol::validate_run_name(&args.run) {
         eprintln!("learner: error: {e}");
-        std::process::exit(2);
+        proxima_learner::exit_now(2);
     }
     if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
         eprintln!(
             "learner: error: --actors must be in 1..={}",
             proxima_protocol::MAX_ACTORS
         );
-        std::process::exit(2);
+        proxima_learner::exit_now(2);
     }
     tch::set_num_threads(args.torch_threads.max(1));
     proxima_protocol::shutdown::install();
@@ -115,5 +115,5 @@ fn main() {
             1
         }
     };
-    std::process::exit(code);
+    proxima_learner::exit_now(code);
 }

@@ -230,6 +230,23 @@ impl HostPolicy {
         logits_out: &mut [f32],
         values_out: &mut [f32],
     ) {
+        self.dispatch(obs, n, train, logits_out, Some(values_out));
+    }
+
+    /// The action logits alone of `n` observations, without dropout: the critic is not
+    /// evaluated (greedy evaluation needs no values).
+    pub fn infer_logits(&mut self, obs: &[f32], n: usize, logits_out: &mut [f32]) {
+        self.dispatch(obs, n, false, logits_out, None);
+    }
+
+    fn dispatch(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        logits_out: &mut [f32],
+        values_out: Option<&mut [f32]>,
+    ) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
@@ -249,11 +266,12 @@ impl HostPolicy {
         n: usize,
         train: bool,
         logits_out: &mut [f32],
-        values_out: &mut [f32],
+        values_out: Option<&mut [f32]>,
     ) {
         self.infer_portable(obs, n, train, logits_out, values_out);
     }
 
+    /// Without `values_out` the critic is skipped (evaluation needs only the logits).
     #[inline(always)]
     fn infer_portable(
         &mut self,
@@ -261,24 +279,25 @@ impl HostPolicy {
         n: usize,
         train: bool,
         logits_out: &mut [f32],
-        values_out: &mut [f32],
+        mut values_out: Option<&mut [f32]>,
     ) {
         let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
         let mut value = [0f32; 1];
         for r in 0..n {
             let x = &obs[r * d..(r + 1) * d];
             let logits = &mut logits_out[r * a..(r + 1) * a];
+            self.trunk(0, x, train);
+            self.layers[2].forward(&self.h2, logits);
+            let Some(values) = values_out.as_deref_mut() else {
+                continue;
+            };
             if self.arch.shared_backbone {
-                self.trunk(0, x, train);
-                self.layers[2].forward(&self.h2, logits);
                 self.layers[3].forward(&self.h2, &mut value);
             } else {
-                self.trunk(0, x, train);
-                self.layers[2].forward(&self.h2, logits);
                 self.trunk(3, x, train);
                 self.layers[5].forward(&self.h2, &mut value);
             }
-            values_out[r] = value[0];
+            values[r] = value[0];
         }
     }
 }
@@ -296,6 +315,19 @@ pub trait ActingPolicy {
         logits_out: &mut [f32],
         values_out: &mut [f32],
     ) -> Result<(), PolicyError>;
+
+    /// The action logits alone, without dropout (for greedy evaluation). By default through
+    /// [`ActingPolicy::act`] with `scratch_values` as the values' destination; the host
+    /// evaluator skips the critic.
+    fn act_logits(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        logits_out: &mut [f32],
+        scratch_values: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        self.act(obs, n, false, logits_out, scratch_values)
+    }
 }
 
 impl ActingPolicy for HostPolicy {
@@ -311,6 +343,16 @@ impl ActingPolicy for HostPolicy {
         values_out: &mut [f32],
     ) -> Result<(), PolicyError> {
         self.infer(obs, n, train, logits_out, values_out);
+        Ok(())
+    }
+    fn act_logits(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        logits_out: &mut [f32],
+        _scratch_values: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        self.infer_logits(obs, n, logits_out);
         Ok(())
     }
 }
@@ -330,6 +372,15 @@ impl<T: ActingPolicy + ?Sized> ActingPolicy for &mut T {
         values_out: &mut [f32],
     ) -> Result<(), PolicyError> {
         (**self).act(obs, n, train, logits_out, values_out)
+    }
+    fn act_logits(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        logits_out: &mut [f32],
+        scratch_values: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        (**self).act_logits(obs, n, logits_out, scratch_values)
     }
 }
 
