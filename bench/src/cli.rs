@@ -15,15 +15,19 @@ pub enum Section {
     Learner,
     /// Rollout and weights latency and bandwidth over iceoryx2.
     Transport,
+    /// The Python references (tutorial in PyTorch, Stable-Baselines3, CleanRL-style) run on
+    /// the spot; only with --peers or --only peers (a first run installs them into .venv/).
+    Peers,
 }
 
 impl Section {
     /// Every section, in the order they run and print.
-    pub const ALL: [Section; 4] = [
+    pub const ALL: [Section; 5] = [
         Section::Time,
         Section::Actor,
         Section::Learner,
         Section::Transport,
+        Section::Peers,
     ];
 }
 
@@ -56,6 +60,14 @@ pub struct Cli {
     /// Tiny sizes, to check that everything runs (numbers not meaningful)
     #[arg(long)]
     pub quick: bool,
+    /// Also run the Python references (the tutorial's algorithm in PyTorch, Stable-Baselines3
+    /// PPO with rl-zoo settings, CleanRL's ppo.py defaults) over the same seeds, and the
+    /// ratios to proxima's time to solved; the first run installs them into .venv/
+    #[arg(long)]
+    pub peers: bool,
+    /// Which Python references --peers runs, comma-separated
+    #[arg(long, value_delimiter = ',', default_value = "tutorial,sb3,cleanrl")]
+    pub peer_systems: Vec<String>,
     #[command(subcommand)]
     pub worker: Option<Worker>,
 }

@@ -14,6 +14,8 @@
 //!   `nn::Linear`, `nn::Adam` and `clip_grad_norm` (what the learner benchmark compares to).
 //! - [`transport`]: rollout publish-to-receive latency and bandwidth, weights broadcast
 //!   latency to N subscribers, over the run's real iceoryx2 services.
+//! - [`peers`]: `--peers`, the Python references run through `scripts/peers` over the same
+//!   seeds, and their ratios to proxima's time to solved.
 //! - [`report`]: [`report::Row`] and [`report::Report`], the one table as text and JSON.
 //! - [`machine`]: [`machine::Machine`], the machine line (nproc, CPU model, memory, kernel).
 //! - [`stats`]: median, percentiles, and CLOCK_MONOTONIC shared by all benchmark processes.
@@ -25,6 +27,7 @@ pub mod actor;
 pub mod cli;
 pub mod learner;
 pub mod machine;
+pub mod peers;
 pub mod reference;
 pub mod report;
 pub mod stats;
@@ -83,11 +86,14 @@ pub fn run(cli: Cli) -> Result<()> {
         .map(|d| d.as_secs())
         .unwrap_or(0);
     let sections: Vec<Section> = if cli.only.is_empty() {
-        Section::ALL.to_vec()
+        Section::ALL
+            .into_iter()
+            .filter(|s| *s != Section::Peers || cli.peers)
+            .collect()
     } else {
         Section::ALL
             .into_iter()
-            .filter(|s| cli.only.contains(s))
+            .filter(|s| cli.only.contains(s) || (*s == Section::Peers && cli.peers))
             .collect()
     };
     let machine = machine::Machine::detect(cli.torch_threads.max(1));
@@ -215,6 +221,30 @@ pub fn run(cli: Cli) -> Result<()> {
                      at publish, latency = after receive_newer in each subscriber process − version."
                         .to_string(),
                 );
+            }
+            Section::Peers => {
+                let opts = peers::PeersOptions {
+                    script: peers::default_script(),
+                    systems: cli.peer_systems.clone(),
+                    seeds: if cli.quick {
+                        cli.seeds.min(1)
+                    } else {
+                        cli.seeds
+                    },
+                    max_steps: cli.quick.then_some(2048),
+                };
+                let (r, runs) = peers::run(&opts, &progress)?;
+                rows.extend(r);
+                let ratios = peers::ratio_rows(&rows, &runs, &opts.systems);
+                rows.extend(ratios);
+                notes.push(format!(
+                    "peers: scripts/peers --system X --seed S for S = 1..{} (bench/peers/README.md): training seconds \
+                     exclude Python's start-up and every evaluation; solved = greedy mean >= 475 over 100 fresh \
+                     episodes checked every 1,024 steps; steps and seconds over the solved runs; ratio = the peer's \
+                     median training seconds / proxima's median `launch --actors 2` command time (start-up and \
+                     evaluation included) of this run's time section.",
+                    opts.seeds
+                ));
             }
         }
     }
