@@ -18,6 +18,9 @@ struct Dense {
     outputs: usize,
     /// `[inputs * outputs]`, element `(i, o)` at `i * outputs + o`.
     weight_t: Vec<f32>,
+    /// PyTorch's `[outputs * inputs]`, for the few-output layers (the heads), which run as
+    /// dot products.
+    weight: Vec<f32>,
     bias: Vec<f32>,
 }
 
@@ -27,6 +30,7 @@ impl Dense {
             inputs,
             outputs,
             weight_t: vec![0.0; inputs * outputs],
+            weight: vec![0.0; inputs * outputs],
             bias: vec![0.0; outputs],
         }
     }
@@ -38,6 +42,7 @@ impl Dense {
                 self.weight_t[i * self.outputs + o] = weight[o * self.inputs + i];
             }
         }
+        self.weight.copy_from_slice(weight);
         self.bias.copy_from_slice(bias);
     }
 
@@ -58,6 +63,15 @@ impl Dense {
             y.copy_from_slice(&acc);
             return;
         }
+        if self.outputs <= FEW {
+            // A head: one dot product per output over contiguous inputs, in 8 lanes. The
+            // column-wise loop below would add into memory, one dependent scalar at a time.
+            for (o, yo) in y.iter_mut().enumerate() {
+                let w = &self.weight[o * self.inputs..(o + 1) * self.inputs];
+                *yo = self.bias[o] + dot(w, x);
+            }
+            return;
+        }
         y.copy_from_slice(&self.bias);
         for (i, &xi) in x.iter().enumerate() {
             let w = &self.weight_t[i * self.outputs..(i + 1) * self.outputs];
@@ -70,6 +84,26 @@ impl Dense {
 
 /// Hidden width with a specialised kernel (the presets' 64).
 const WIDE: usize = 64;
+/// Outputs up to which a layer runs as dot products (the action and value heads).
+const FEW: usize = 8;
+
+/// `sum_i w_i x_i` over 8 partial sums (so that it vectorises), then the rest.
+#[inline(always)]
+fn dot(w: &[f32], x: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let (wc, xc) = (w.chunks_exact(8), x.chunks_exact(8));
+    let (wr, xr) = (wc.remainder(), xc.remainder());
+    for (wl, xl) in wc.zip(xc) {
+        for l in 0..8 {
+            acc[l] += wl[l] * xl[l];
+        }
+    }
+    let mut sum = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (a, b) in wr.iter().zip(xr) {
+        sum += a * b;
+    }
+    sum
+}
 
 /// `tanh` as a rational function, accurate to a few float ulps on the whole line and
 /// vectorisable (libm's `tanhf` is neither inlined nor vectorised). The coefficients are
@@ -93,9 +127,19 @@ fn fast_tanh(x: f32) -> f32 {
 
 #[inline(always)]
 fn activate(a: Activation, xs: &mut [f32]) {
+    // Plain loops rather than `for_each` closures: they inline into the AVX2 caller and
+    // vectorise there (the closures were compiled apart, for SSE, at 12% of acting time).
     match a {
-        Activation::Relu => xs.iter_mut().for_each(|x| *x = x.max(0.0)),
-        Activation::Tanh => xs.iter_mut().for_each(|x| *x = fast_tanh(*x)),
+        Activation::Relu => {
+            for x in xs.iter_mut() {
+                *x = x.max(0.0);
+            }
+        }
+        Activation::Tanh => {
+            for x in xs.iter_mut() {
+                *x = fast_tanh(*x);
+            }
+        }
     }
 }
 
@@ -399,6 +443,44 @@ mod tests {
         }
         assert!(worst < 1e-6, "max error {worst}");
         assert_eq!(fast_tanh(0.0), 0.0);
+    }
+
+    /// Many rows at once give, to the bit, what one row at a time gives, for both trunk
+    /// layouts and activations; the logits-only call gives the same logits.
+    #[test]
+    fn many_rows_equal_row_by_row_and_logits_only() {
+        for shared_backbone in [false, true] {
+            for activation in [Activation::Tanh, Activation::Relu] {
+                let arch = PolicyArch {
+                    obs_dim: 4,
+                    num_actions: 3,
+                    hidden: 64,
+                    activation,
+                    dropout: 0.0,
+                    shared_backbone,
+                    init: InitScheme::TorchDefault,
+                };
+                let mut host = HostPolicy::new(&arch).unwrap();
+                let flat: Vec<f32> = (0..arch.num_params())
+                    .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
+                    .collect();
+                host.load_flat(&flat).unwrap();
+                let n = 13;
+                let obs: Vec<f32> = (0..n * 4).map(|i| (i as f32 * 0.37).sin() * 2.0).collect();
+                let (mut logits, mut values) = (vec![0f32; n * 3], vec![0f32; n]);
+                host.infer(&obs, n, false, &mut logits, &mut values);
+                for r in 0..n {
+                    let (mut l, mut v) = ([0f32; 3], [0f32; 1]);
+                    host.infer(&obs[r * 4..(r + 1) * 4], 1, false, &mut l, &mut v);
+                    assert_eq!(&logits[r * 3..(r + 1) * 3], &l, "row {r}");
+                    assert_eq!(values[r], v[0], "row {r}");
+                }
+                let mut only = vec![0f32; n * 3];
+                host.infer_logits(&obs, n, &mut only);
+                assert_eq!(only, logits);
+                assert!(values.iter().any(|v| *v != 0.0));
+            }
+        }
     }
 
     /// Dropout in acting zeroes about p of the hidden units and scales the rest.
