@@ -271,7 +271,9 @@ def run_cleanrl(args, gym, np, torch, judge):
     max_grad_norm = 0.5
     batch_size = num_envs * num_steps
     minibatch_size = batch_size // num_minibatches
-    # The learning rate anneals linearly to 0 over the run's step budget.
+    # The learning rate anneals linearly to 0 over CleanRL's default total_timesteps
+    # (500,000); the run itself stops at the --max-steps budget.
+    anneal_iterations = 500_000 // batch_size
     num_iterations = max(1, args.max_steps // batch_size)
 
     def make():
@@ -322,7 +324,9 @@ def run_cleanrl(args, gym, np, torch, judge):
     next_obs = torch.as_tensor(obs_np, dtype=torch.float32)
     next_done = torch.zeros(num_envs)
     for iteration in range(1, num_iterations + 1):
-        opt.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * learning_rate
+        opt.param_groups[0]["lr"] = (
+            max(0.0, 1.0 - (iteration - 1.0) / anneal_iterations) * learning_rate
+        )
 
         # Rollout: num_steps steps of every env with the current policy.
         with torch.no_grad():
