@@ -253,7 +253,9 @@ impl PpoConfig {
             advantage: AdvantageKind::Gae,
             discount_factor: 0.99,
             gae_lambda: 0.95,
-            ppo_steps: 4,
+            // With the closed-form gradient an epoch costs ~2 ms here: 8 epochs take as many
+            // seconds to solved as 4 did, with ~40% fewer environment steps (README).
+            ppo_steps: 8,
             batch_size: 128,
             shuffle: true,
             epsilon: 0.2,
@@ -284,7 +286,7 @@ impl PpoConfig {
             max_seconds: 0.0,
             print_interval: 5,
             synchronous: false,
-            // Collection takes about a millisecond of an update's ~60: overlapping it with
+            // Collection takes about a millisecond of an update's ~15-20: overlapping it with
             // training gains little, and training on one-version-old data cost ~40% more
             // steps to solve in measurements. Actors still run asynchronously.
             max_policy_lag: 0,
