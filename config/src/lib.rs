@@ -253,9 +253,9 @@ impl PpoConfig {
             advantage: AdvantageKind::Gae,
             discount_factor: 0.99,
             gae_lambda: 0.95,
-            // With the closed-form gradient an epoch costs ~2 ms here: 8 epochs take as many
-            // seconds to solved as 4 did, with ~40% fewer environment steps (README).
-            ppo_steps: 8,
+            // 8 epochs need ~40% fewer environment steps but ~7% more seconds to solved
+            // with the closed-form gradient (README: how the preset was chosen).
+            ppo_steps: 4,
             batch_size: 128,
             shuffle: true,
             epsilon: 0.2,
