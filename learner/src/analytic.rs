@@ -400,47 +400,55 @@ mod tests {
         assert!(clipped_wins.int64_value(&[]) > 10);
     }
 
-    /// Whole updates (shuffled epochs, minibatch advantage normalisation, clipping, Adam)
-    /// with the closed form and with autograd end at the same parameters.
+    /// Whole updates (epochs shuffled or in order, minibatch advantage normalisation with
+    /// equal minibatches and with a shorter last one, gradient clipping, Adam) with the
+    /// closed form and with autograd end at the same parameters.
     #[test]
     fn update_matches_autograd_update() {
-        let mut cfg = PpoConfig::fast();
-        cfg.batch_size = 64;
-        cfg.entropy_coefficient = 0.01;
-        tch::manual_seed(3);
-        let arch = cfg.policy_arch(OBS as usize, ACTIONS as usize);
-        let policy = Policy::new(&arch, Device::Cpu).unwrap();
-        let mut twin = Policy::new(&arch, Device::Cpu).unwrap();
-        twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
-        let mb = minibatch(&policy, 256, 9);
-        let batch = Batch {
-            obs: mb.obs,
-            actions: mb.actions,
-            behavior_log_probs: mb.behavior_log_probs,
-            advantages: mb.advantages,
-            returns: mb.returns,
-            values: mb.old_values,
-            explained_variance: 0.0,
-            len: 256,
-        };
-        let mut fast = PpoUpdater::new(policy, &cfg);
-        let mut spec = PpoUpdater::new(twin, &cfg).with_autograd();
-        assert!(fast.uses_analytic_gradient() && !spec.uses_analytic_gradient());
-        let start = fast.policy.flat().copy();
-        for _ in 0..3 {
-            let m = fast.update(&batch, &cfg, 1e-3);
-            let m_ref = spec.update(&batch, &cfg, 1e-3);
-            assert_eq!(m.gradient_steps, m_ref.gradient_steps);
+        for (samples, shuffle) in [(256, true), (250, false)] {
+            let mut cfg = PpoConfig::fast();
+            cfg.batch_size = 64;
+            cfg.shuffle = shuffle;
+            cfg.entropy_coefficient = 0.01;
+            tch::manual_seed(3);
+            let arch = cfg.policy_arch(OBS as usize, ACTIONS as usize);
+            let policy = Policy::new(&arch, Device::Cpu).unwrap();
+            let mut twin = Policy::new(&arch, Device::Cpu).unwrap();
+            twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
+            let mb = minibatch(&policy, samples, 9);
+            let batch = Batch {
+                obs: mb.obs,
+                actions: mb.actions,
+                behavior_log_probs: mb.behavior_log_probs,
+                advantages: mb.advantages,
+                returns: mb.returns,
+                values: mb.old_values,
+                explained_variance: 0.0,
+                len: samples as usize,
+            };
+            let mut fast = PpoUpdater::new(policy, &cfg);
+            let mut spec = PpoUpdater::new(twin, &cfg).with_autograd();
+            assert!(fast.uses_analytic_gradient() && !spec.uses_analytic_gradient());
+            let start = fast.policy.flat().copy();
+            for _ in 0..3 {
+                let m = fast.update(&batch, &cfg, 1e-3);
+                let m_ref = spec.update(&batch, &cfg, 1e-3);
+                assert_eq!(m.gradient_steps, m_ref.gradient_steps);
+                assert_eq!(m.gradient_steps, cfg.ppo_steps * 4);
+                assert!(
+                    (m.policy_loss - m_ref.policy_loss).abs() < 1e-4,
+                    "{samples}: {m:?} vs {m_ref:?}"
+                );
+                assert!((m.grad_norm - m_ref.grad_norm).abs() < 1e-4 * m_ref.grad_norm);
+            }
+            let (a, b) = (fast.policy.flat(), spec.policy.flat());
+            let moved = max_abs(&(a - &start));
+            assert!(moved > 1e-3, "{samples}: the updates moved nothing");
             assert!(
-                (m.policy_loss - m_ref.policy_loss).abs() < 1e-4,
-                "{m:?} vs {m_ref:?}"
+                max_abs(&(a - b)) < 1e-3 * moved,
+                "{samples}: parameters drifted apart"
             );
-            assert!((m.grad_norm - m_ref.grad_norm).abs() < 1e-4 * m_ref.grad_norm);
         }
-        let (a, b) = (fast.policy.flat(), spec.policy.flat());
-        let moved = max_abs(&(a - &start));
-        assert!(moved > 1e-3, "the updates moved nothing");
-        assert!(max_abs(&(a - b)) < 1e-3 * moved, "parameters drifted apart");
     }
 
     /// Dropout stays with autograd.
