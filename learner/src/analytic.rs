@@ -222,9 +222,10 @@ impl AnalyticGrad {
         // max(l(v), l(v_old + clip(v - v_old))): the clipped side, when strictly larger, has
         // its clamp active and so zero gradient.
         let error = &values - &mb.returns;
-        let mut dvalues = match cfg.value_loss {
-            ValueLossKind::Mse => &error * 2.0,
-            ValueLossKind::SmoothL1 => error.clamp(-1.0, 1.0),
+        // d l / d v: 2 (v - R), or (v - R) clamped to [-1, 1]; the 2 joins the scale below.
+        let (mut dvalues, slope) = match cfg.value_loss {
+            ValueLossKind::Mse => (error, 2.0),
+            ValueLossKind::SmoothL1 => (error.clamp(-1.0, 1.0), 1.0),
         };
         let mut value_loss_per_sample = None;
         if cfg.clip_value_loss {
@@ -241,8 +242,8 @@ impl AnalyticGrad {
             dvalues = dvalues * per.ge_tensor(&per_clipped);
             value_loss_per_sample = Some(per.maximum(&per_clipped));
         }
-        let dvalues =
-            (dvalues * (per_sample(cfg.value_loss_reduction) * cfg.value_coefficient)).unsqueeze(1);
+        let value_scale = slope * per_sample(cfg.value_loss_reduction) * cfg.value_coefficient;
+        let dvalues = (dvalues * value_scale).unsqueeze(1);
 
         // Backward.
         if self.shared_backbone {

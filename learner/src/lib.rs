@@ -42,6 +42,9 @@ pub mod summary;
 pub mod update;
 
 pub use config::{PpoConfig, PpoOverrides, Preset};
+pub use network::Policy;
+/// The configuration lives in its own libtorch-free crate (`launch` reads it too).
+pub use proxima_config as config;
 
 /// Ends the process with `code` once the run's work is done, without running libtorch's
 /// static destructors: they deregister thousands of operators and take about 0.12 s of the
@@ -55,6 +58,3 @@ pub fn exit_now(code: i32) -> ! {
     // SAFETY: _exit ends the process at once; no Rust state is used afterwards.
     unsafe { libc::_exit(code) }
 }
-pub use network::Policy;
-/// The configuration lives in its own libtorch-free crate (`launch` reads it too).
-pub use proxima_config as config;

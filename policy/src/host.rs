@@ -10,16 +10,15 @@
 use crate::arch::{Activation, PolicyArch};
 use crate::error::PolicyError;
 
-/// One linear layer, weights stored transposed (`[in][out]`) so the inner loop runs over
-/// contiguous outputs and vectorises.
+/// One linear layer. Wide layers store their weights transposed (`[in][out]`) so the inner
+/// loop runs over contiguous outputs and vectorises; heads (at most [`FEW`] outputs) keep
+/// PyTorch's `[out][in]` and run as one dot product per output.
 #[derive(Clone, Debug)]
 struct Dense {
     inputs: usize,
     outputs: usize,
-    /// `[inputs * outputs]`, element `(i, o)` at `i * outputs + o`.
-    weight_t: Vec<f32>,
-    /// PyTorch's `[outputs * inputs]`, for the few-output layers (the heads), which run as
-    /// dot products.
+    /// `[inputs * outputs]`: element `(i, o)` at `i * outputs + o`, or for a head at
+    /// `o * inputs + i`.
     weight: Vec<f32>,
     bias: Vec<f32>,
 }
@@ -29,20 +28,26 @@ impl Dense {
         Self {
             inputs,
             outputs,
-            weight_t: vec![0.0; inputs * outputs],
             weight: vec![0.0; inputs * outputs],
             bias: vec![0.0; outputs],
         }
     }
 
+    fn is_head(&self) -> bool {
+        self.outputs <= FEW
+    }
+
     /// Loads PyTorch's `[out][in]` weight and `[out]` bias.
     fn load(&mut self, weight: &[f32], bias: &[f32]) {
-        for o in 0..self.outputs {
-            for i in 0..self.inputs {
-                self.weight_t[i * self.outputs + o] = weight[o * self.inputs + i];
+        if self.is_head() {
+            self.weight.copy_from_slice(weight);
+        } else {
+            for o in 0..self.outputs {
+                for i in 0..self.inputs {
+                    self.weight[i * self.outputs + o] = weight[o * self.inputs + i];
+                }
             }
         }
-        self.weight.copy_from_slice(weight);
         self.bias.copy_from_slice(bias);
     }
 
@@ -55,7 +60,7 @@ impl Dense {
             let mut acc = [0f32; WIDE];
             acc.copy_from_slice(&self.bias);
             for (i, &xi) in x.iter().enumerate() {
-                let w = &self.weight_t[i * WIDE..(i + 1) * WIDE];
+                let w = &self.weight[i * WIDE..(i + 1) * WIDE];
                 for (a, &wo) in acc.iter_mut().zip(w) {
                     *a += wo * xi;
                 }
@@ -63,8 +68,8 @@ impl Dense {
             y.copy_from_slice(&acc);
             return;
         }
-        if self.outputs <= FEW {
-            // A head: one dot product per output over contiguous inputs, in 8 lanes. The
+        if self.is_head() {
+            // One dot product per output over contiguous inputs, in 8 lanes. The
             // column-wise loop below would add into memory, one dependent scalar at a time.
             for (o, yo) in y.iter_mut().enumerate() {
                 let w = &self.weight[o * self.inputs..(o + 1) * self.inputs];
@@ -74,7 +79,7 @@ impl Dense {
         }
         y.copy_from_slice(&self.bias);
         for (i, &xi) in x.iter().enumerate() {
-            let w = &self.weight_t[i * self.outputs..(i + 1) * self.outputs];
+            let w = &self.weight[i * self.outputs..(i + 1) * self.outputs];
             for (yo, &wo) in y.iter_mut().zip(w) {
                 *yo += wo * xi;
             }
@@ -194,7 +199,7 @@ impl HostPolicy {
     pub fn num_params(&self) -> usize {
         self.layers
             .iter()
-            .map(|l| l.weight_t.len() + l.bias.len())
+            .map(|l| l.weight.len() + l.bias.len())
             .sum()
     }
 

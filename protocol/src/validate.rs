@@ -249,11 +249,12 @@ fn values_valid(
     num_actions: f32,
     obs_dim: usize,
 ) -> Option<u64> {
+    let not_flag = |v: f32| !(v == 0.0 || v == 1.0);
     let ok = none_is(payload, |v| !v.is_finite())
         // Finite by now, so the integer cast is exact for integers in range.
         && none_is(s.actions, |a| !(a >= 0.0 && a < num_actions && (a as i32) as f32 == a))
-        && none_is(s.terminated, |v| !(v == 0.0 || v == 1.0))
-        && none_is(s.truncated, |v| !(v == 0.0 || v == 1.0))
+        && none_is(s.terminated, not_flag)
+        && none_is(s.truncated, not_flag)
         && none_is(s.behavior_log_probs, |lp| lp > LOG_PROB_TOLERANCE);
     if !ok {
         return None;
