@@ -12,7 +12,7 @@
 //!   allocation-free stepping, plus per-episode statistics ([`EpisodeStats`]); used by the
 //!   actor process.
 //!
-//! Reference episodes recorded from Gymnasium live in `shared/golden/` (see its README);
+//! Reference episodes recorded from Gymnasium live in `envs/golden/` (see its README);
 //! `tests/golden.rs` replays them and requires exact equality.
 
 pub mod cartpole;

@@ -1,7 +1,7 @@
 //! Golden tests: replay the Gymnasium-recorded `CartPole-v1-*.json` episodes (format in
-//! `shared/golden/README.md`) and require bit-exact equality.
+//! `envs/golden/README.md`) and require bit-exact equality.
 //!
-//! Folder: `$GOLDEN_DIR` if set, else `<workspace root>/../shared/golden`. A folder without
+//! Folder: `$GOLDEN_DIR` if set, else `envs/golden/` of this repository. A folder without
 //! any CartPole-v1 episode is a failure, not a skip.
 
 use std::path::{Path, PathBuf};
@@ -36,9 +36,6 @@ fn golden_dir() -> PathBuf {
     match std::env::var_os("GOLDEN_DIR") {
         Some(d) => PathBuf::from(d),
         None => Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("..")
-            .join("..")
-            .join("shared")
             .join("golden"),
     }
 }
