@@ -41,7 +41,12 @@ fn main() {
         learner_timeout: Duration::from_secs_f64(args.learner_timeout),
         quiet: args.quiet,
     };
-    match run_actor(&opts) {
+    let result = run_actor(&opts);
+    // The node is closed with run_actor's return; the run's last process removes its files.
+    if let Err(e) = proxima_protocol::leave_run(&opts.run) {
+        eprintln!("actor {}: {e}", opts.actor_id);
+    }
+    match result {
         Ok(ActorExit::Stopped) | Ok(ActorExit::Interrupted) => {}
         Err(e) => {
             eprintln!("actor {}: error: {e:#}", opts.actor_id);

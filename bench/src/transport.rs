@@ -225,6 +225,7 @@ fn rollout_exchange(
         num_actors: 1,
         current_policy_version: 0,
         learner_start_unix_ms: LEARNER_START,
+        bounds: proxima_protocol::ValueBounds::unbounded(layout.obs_dim() as usize),
     };
     let mut child = ChildGuard(
         Command::new(&opts.self_exe)

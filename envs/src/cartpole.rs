@@ -54,6 +54,9 @@ static SPEC: LazyLock<EnvSpec> = LazyLock::new(|| {
         action_space: Space::Discrete { n: 2 },
         max_episode_steps: MAX_EPISODE_STEPS,
         reward_threshold: 475.0,
+        // 1 per step, the terminating step included.
+        reward_range: (1.0, 1.0),
+        max_episode_return: MAX_EPISODE_STEPS as f64,
     }
 });
 

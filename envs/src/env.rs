@@ -15,6 +15,11 @@ pub struct EnvSpec {
     pub max_episode_steps: u32,
     /// Average return over 100 episodes at which the task counts as solved.
     pub reward_threshold: f64,
+    /// Lowest and highest reward one step can give (what the environment's formula allows;
+    /// the learner rejects rollouts with rewards outside it).
+    pub reward_range: (f64, f64),
+    /// Highest return one episode can reach (bounds early-stopped evaluations).
+    pub max_episode_return: f64,
 }
 
 /// What can go wrong when driving an environment. Messages say what was wrong and what

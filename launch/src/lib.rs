@@ -385,8 +385,10 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    // Every process of the run has been reaped: nothing of it may stay in shared memory.
-    proxima_protocol::remove_run_files(&run)
+    // Every process launch started has been reaped: nothing of the run may stay in shared
+    // memory, unless a process launch did not start still takes part in it (it removes the
+    // files when it leaves). The last to leave removes them, whoever it is.
+    proxima_protocol::leave_run(&run)
         .with_context(|| format!("removing the shared-memory files of run '{run}'"))?;
     let code = match learner_status.and_then(|s| s.code()) {
         _ if gave_up => exit_code::FAILED,

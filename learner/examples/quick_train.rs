@@ -1,7 +1,7 @@
 //! Trains in-process over several seeds and prints the median steps and seconds to solved:
 //! `cargo run --release -p proxima-learner --example quick_train -- fast 10 'learning_rate = 3e-3'`
 //! (preset, number of seeds, optional TOML overrides). Used to choose the `fast` preset.
-use proxima_learner::{local::train_in_process, PpoConfig, Preset};
+use proxima_learner::{in_process::train_in_process, PpoConfig, Preset};
 
 fn main() {
     tch::set_num_threads(1);

@@ -125,13 +125,18 @@ impl BatchBuilder {
     /// Reads one rollout: its values from `policy`'s critic, its GAE advantages and
     /// returns. `key` (actor id, sequence number) orders the rollouts in the batch, so the
     /// batch does not depend on the order they arrived in.
+    ///
+    /// With `check_behavior` (the rollout was acted by `policy`'s own weights), the same
+    /// forward pass also checks its behavior log-probs ([`crate::behavior_check`]); a rollout
+    /// that fails is not added and `Ok(false)` is returned.
     pub fn push(
         &mut self,
         policy: &Policy,
         s: &Segment<'_>,
         key: (u32, u64),
         cfg: &PpoConfig,
-    ) -> Result<(), PolicyError> {
+        check_behavior: bool,
+    ) -> Result<bool, PolicyError> {
         let d = s.obs_dim;
         let (t_len, e) = (s.num_steps, s.num_envs);
         self.rows.clear();
@@ -155,6 +160,17 @@ impl BatchBuilder {
             &mut self.logits,
             &mut self.values,
         )?;
+        let a = policy.arch().num_actions;
+        if check_behavior
+            && !crate::behavior_check::log_probs_match(
+                &self.logits[..s.len() * a],
+                a,
+                s.actions,
+                s.behavior_log_probs,
+            )
+        {
+            return Ok(false);
+        }
         let mut truncation_values = vec![0f32; s.len()];
         for (k, &i) in truncated_at.iter().enumerate() {
             truncation_values[i] = self.values[(t_len + 1) * e + k];
@@ -189,7 +205,7 @@ impl BatchBuilder {
                 returns,
             },
         ));
-        Ok(())
+        Ok(true)
     }
 
     /// The batch of everything pushed, in key order; the builder is empty again afterwards.
@@ -226,7 +242,7 @@ pub fn build_gae_batch(
 ) -> Result<Batch, PolicyError> {
     let mut b = BatchBuilder::default();
     for (k, s) in segments.iter().enumerate() {
-        b.push(policy, s, (0, k as u64), cfg)?;
+        b.push(policy, s, (0, k as u64), cfg, false)?;
     }
     b.finish(policy.arch().obs_dim, policy.device())
 }

@@ -38,6 +38,9 @@ pub struct TrainingState {
     pub policy_losses: Vec<f64>,
     #[serde(with = "nan_as_null")]
     pub value_losses: Vec<f64>,
+    /// Rejections by reason, stale rollouts, restarts, skipped gradient steps.
+    #[serde(default)]
+    pub counters: crate::run_log::RunCounters,
     pub config: PpoConfig,
 }
 

@@ -15,7 +15,8 @@ pub struct EvalResult {
     pub min: f64,
     pub max: f64,
     /// False when the evaluation stopped early because the threshold could no longer be
-    /// reached; `mean` is then an upper bound of the true mean, not the mean.
+    /// reached; `mean` is then the mean of the episodes that finished (the shorter ones of
+    /// the evaluation, so below the true mean), NaN when none had.
     pub complete: bool,
     /// Mean of the confirmation on further fresh episodes, run when this evaluation reached
     /// the threshold and confirmation is asked for (see [`evaluate_solved`]); NaN when that
@@ -25,9 +26,14 @@ pub struct EvalResult {
 }
 
 impl EvalResult {
+    /// Statistics of `returns`; a mean of no episodes is NaN.
     fn from_returns(returns: Vec<f64>, complete: bool) -> Self {
         let n = returns.len().max(1) as f64;
-        let mean = returns.iter().sum::<f64>() / n;
+        let mean = if returns.is_empty() {
+            f64::NAN
+        } else {
+            returns.iter().sum::<f64>() / n
+        };
         let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
         let min = returns.iter().copied().fold(f64::INFINITY, f64::min);
         let max = returns.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -53,9 +59,10 @@ impl EvalResult {
 /// `seed + i`) and returns their returns.
 ///
 /// With `give_up_below = Some(threshold)`, stops as soon as the mean can no longer reach
-/// the threshold even if every unfinished episode ran to the time limit with reward 1 per
-/// step (CartPole's maximum), and reports `complete = false`. That keeps evaluations of
-/// early, weak policies short without changing any "solved" decision.
+/// the threshold even if every unfinished episode reached the environment's highest return
+/// (`EnvSpec::max_episode_return`), and reports `complete = false` with the returns of the
+/// episodes that finished. That keeps evaluations of early, weak policies short without
+/// changing any "solved" decision.
 pub fn evaluate_greedy<P: ActingPolicy>(
     mut policy: P,
     env_id: &str,
@@ -65,7 +72,7 @@ pub fn evaluate_greedy<P: ActingPolicy>(
 ) -> Result<EvalResult, String> {
     let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
     let a = policy.arch().num_actions;
-    let max_return = envs.spec().max_episode_steps as f64;
+    let max_return = envs.spec().max_episode_return;
     envs.reset(Some(seed));
     let mut done = vec![false; episodes];
     let mut returns = vec![0f64; episodes];
@@ -99,9 +106,7 @@ pub fn evaluate_greedy<P: ActingPolicy>(
                     .filter(|(_, &d)| d)
                     .map(|(r, _)| *r)
                     .collect();
-                let mut r = EvalResult::from_returns(got, false);
-                r.mean = best_possible;
-                return Ok(r);
+                return Ok(EvalResult::from_returns(got, false));
             }
         }
     }
@@ -184,5 +189,7 @@ mod tests {
         assert_eq!((r.mean, r.std, r.min, r.max), (3.0, 1.0, 2.0, 4.0));
         assert!(r.solved(3.0) && !r.solved(3.5));
         assert!(!EvalResult::from_returns(vec![500.0], false).solved(475.0));
+        let none = EvalResult::from_returns(vec![], false);
+        assert!(none.mean.is_nan() && !none.solved(0.0));
     }
 }

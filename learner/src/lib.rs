@@ -22,16 +22,21 @@
 //! - [`checkpoint`]: the atomic checkpoint folder and resuming from it.
 //! - [`summary`]: `summary.json`.
 //! - [`plots`]: the three PNG plots of a run.
-//! - [`local`]: in-process training, and the step shared with the learner process.
+//! - [`behavior_check`]: replaying the policy version that acted to check a rollout's
+//!   behavior log-probs.
+//! - [`training`]: the steps every way of training shares: starting a run, one update with
+//!   its inline evaluation, checkpoints.
+//! - [`in_process`]: in-process training (collector and update in one process).
 //! - [`service`]: the learner process of a distributed run (over `proxima_protocol`).
 
 pub mod advantage;
 pub mod analytic;
 pub mod background_eval;
 pub mod batch;
+pub mod behavior_check;
 pub mod checkpoint;
 pub mod evaluate;
-pub mod local;
+pub mod in_process;
 pub mod loss;
 pub mod network;
 pub mod optim;
@@ -39,6 +44,7 @@ pub mod plots;
 pub mod run_log;
 pub mod service;
 pub mod summary;
+pub mod training;
 pub mod update;
 
 pub use config::{PpoConfig, PpoOverrides, Preset};

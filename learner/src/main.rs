@@ -86,7 +86,7 @@ fn main() {
     let in_process =
         args.in_process || cfg.advantage == proxima_learner::config::AdvantageKind::EpisodeReturns;
     let result = if in_process {
-        proxima_learner::local::train_in_process(
+        proxima_learner::in_process::train_in_process(
             &cfg,
             Some(&run_dir),
             &proxima_protocol::shutdown::requested,
@@ -103,6 +103,12 @@ fn main() {
         };
         run_learner(&cfg, &opts)
     };
+    // The node is closed with run_learner's return; the run's last process removes its files.
+    if !in_process {
+        if let Err(e) = proxima_protocol::leave_run(&args.run) {
+            eprintln!("learner: {e}");
+        }
+    }
     let code = match result {
         Ok(s) => match s.stop_reason {
             StopReason::Solved => 0,

@@ -2,8 +2,9 @@
 //! tutorial draws with matplotlib.
 //!
 //! - `train_returns.png`: the mean return of the episodes that finished in each update;
-//! - `test_returns.png`: the greedy evaluation's mean return per update (updates whose
-//!   evaluation gave up early, NaN in the CSV, are left out) and its rolling mean;
+//! - `test_returns.png`: the greedy evaluation's mean return per evaluated update (filled
+//!   markers on a line), partial evaluations that stopped early below the threshold as
+//!   hollow markers (the mean of the episodes they finished), and the rolling mean;
 //! - `losses.png`: policy loss and value loss per update, in two panels because their
 //!   magnitudes differ by orders (a value loss of 60 next to a policy loss of 0.01).
 //!
@@ -27,6 +28,7 @@ const FONT: &str = "sans-serif";
 const TRAIN_COLOR: RGBColor = RGBColor(31, 119, 180);
 const TEST_COLOR: RGBColor = RGBColor(44, 160, 44);
 const ROLLING_COLOR: RGBColor = RGBColor(148, 103, 189);
+const PARTIAL_COLOR: RGBColor = RGBColor(255, 127, 14);
 const THRESHOLD_COLOR: RGBColor = RGBColor(214, 39, 40);
 const POLICY_COLOR: RGBColor = RGBColor(31, 119, 180);
 const VALUE_COLOR: RGBColor = RGBColor(255, 127, 14);
@@ -36,8 +38,11 @@ const VALUE_COLOR: RGBColor = RGBColor(255, 127, 14);
 pub struct PlotData {
     pub env_steps: Vec<f64>,
     pub train_return_mean: Vec<f64>,
-    /// NaN where the evaluation gave up early (or none ran).
+    /// Mean return of the update's evaluation; NaN where that update was not evaluated.
     pub test_return: Vec<f64>,
+    /// Whether that evaluation played all its episodes (false: it stopped early below the
+    /// threshold, and `test_return` is the mean of the episodes it finished).
+    pub test_complete: Vec<bool>,
     pub test_return_rolling: Vec<f64>,
     pub policy_loss: Vec<f64>,
     pub value_loss: Vec<f64>,
@@ -66,6 +71,9 @@ pub fn read_metrics(path: &Path) -> Result<PlotData, String> {
         column("policy_loss")?,
         column("value_loss")?,
     ];
+    // Older metrics files have no test_complete column: their evaluations were complete
+    // (partial ones were written as NaN).
+    let complete_col = header.iter().position(|h| *h == "test_complete");
     let mut data = PlotData::default();
     for (i, line) in lines {
         if line.trim().is_empty() {
@@ -97,21 +105,40 @@ pub fn read_metrics(path: &Path) -> Result<PlotData, String> {
         data.env_steps.push(v[0]);
         data.train_return_mean.push(v[1]);
         data.test_return.push(v[2]);
+        data.test_complete
+            .push(complete_col.is_none_or(|c| fields[c] == "1"));
         data.test_return_rolling.push(v[3]);
         data.policy_loss.push(v[4]);
         data.value_loss.push(v[5]);
     }
-    if data.env_steps.is_empty() {
-        return Err(format!("{}: no updates recorded yet", path.display()));
-    }
     Ok(data)
+}
+
+/// [`write_plots`] at the end of a run: says plainly when there is nothing to plot (the
+/// run stopped before its first update), and prints why when plotting failed.
+pub fn write_plots_or_say_why(run_dir: &Path, reward_threshold: f64) {
+    let metrics = run_dir.join(crate::config::files::METRICS_FILE);
+    if read_metrics(&metrics).is_ok_and(|d| d.env_steps.is_empty()) {
+        println!("learner: no update was recorded, so there is nothing to plot");
+        return;
+    }
+    if let Err(e) = write_plots(run_dir, reward_threshold) {
+        eprintln!("learner: could not write the plots: {e}");
+    }
 }
 
 /// Reads `run_dir/metrics.csv` and (re)writes `train_returns.png`, `test_returns.png` and
 /// `losses.png` into `run_dir`; returns their paths. `reward_threshold` is drawn as a
 /// horizontal line on both return plots.
 pub fn write_plots(run_dir: &Path, reward_threshold: f64) -> Result<Vec<PathBuf>, String> {
-    let data = read_metrics(&run_dir.join(crate::config::files::METRICS_FILE))?;
+    let metrics = run_dir.join(crate::config::files::METRICS_FILE);
+    let data = read_metrics(&metrics)?;
+    if data.env_steps.is_empty() {
+        return Err(format!(
+            "{}: no update recorded yet, nothing to plot",
+            metrics.display()
+        ));
+    }
     let paths = [TRAIN_RETURNS_PNG, TEST_RETURNS_PNG, LOSSES_PNG].map(|f| run_dir.join(f));
     register_fonts()?;
     let with_path = |p: &Path, e: String| format!("{}: {e}", p.display());
@@ -350,12 +377,22 @@ fn draw_train_returns(path: &Path, data: &PlotData, threshold: f64) -> Result<()
 fn draw_test_returns(path: &Path, data: &PlotData, threshold: f64) -> Result<(), String> {
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let points = finite_points(&data.env_steps, &data.test_return);
+    let evaluated = |complete: bool| -> Vec<(f64, f64)> {
+        data.env_steps
+            .iter()
+            .zip(&data.test_return)
+            .zip(&data.test_complete)
+            .filter(|((x, y), c)| x.is_finite() && y.is_finite() && **c == complete)
+            .map(|((x, y), _)| (*x, *y))
+            .collect()
+    };
+    let (points, partial) = (evaluated(true), evaluated(false));
     let rolling = finite_points(&data.env_steps, &data.test_return_rolling);
     let x = steps_range(data);
     let y = padded_range(
         points
             .iter()
+            .chain(&partial)
             .chain(&rolling)
             .map(|p| p.1)
             .chain([0.0, threshold.max(0.0)]),
@@ -374,8 +411,18 @@ fn draw_test_returns(path: &Path, data: &PlotData, threshold: f64) -> Result<(),
         &points,
         TEST_COLOR,
         4,
-        "test return (greedy, mean per evaluation)",
+        "test return (greedy, mean of all evaluation episodes)",
     )?;
+    if !partial.is_empty() {
+        // Hollow markers: the mean of the episodes a stopped evaluation finished (its
+        // shorter ones), a lower estimate, not the evaluation's mean.
+        let style = PARTIAL_COLOR.stroke_width(2);
+        chart
+            .draw_series(partial.iter().map(|&p| Circle::new(p, 4, style)))
+            .map_err(err)?
+            .label("partial evaluation (stopped below the threshold; mean of finished episodes)")
+            .legend(move |(px, py)| Circle::new((px + 12, py), 4, style));
+    }
     if !rolling.is_empty() {
         draw_line(
             &mut chart,
@@ -386,10 +433,10 @@ fn draw_test_returns(path: &Path, data: &PlotData, threshold: f64) -> Result<(),
         )?;
     }
     draw_threshold(&mut chart, x, threshold)?;
-    if points.is_empty() {
+    if points.is_empty() && partial.is_empty() {
         let (w, h) = root.dim_in_pixel();
         root.draw(&Text::new(
-            "no complete evaluation yet",
+            "no evaluation yet",
             (w as i32 / 2 - 130, h as i32 / 2),
             (FONT, 24).into_font().color(&RGBColor(120, 120, 120)),
         ))
@@ -525,7 +572,7 @@ mod tests {
         assert!(e.contains("metrics.csv"), "{e}");
         std::fs::write(dir.join("metrics.csv"), format!("{HEADER}\n")).unwrap();
         let e = write_plots(&dir, 475.0).unwrap_err();
-        assert!(e.contains("no updates"), "{e}");
+        assert!(e.contains("no update recorded"), "{e}");
         let mut csv = metrics_csv(2);
         csv = csv.replacen("2048", "lots", 1);
         std::fs::write(dir.join("metrics.csv"), csv).unwrap();

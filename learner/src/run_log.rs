@@ -5,6 +5,7 @@
 use crate::config::{PpoConfig, SolvedCriterion};
 use crate::evaluate::{rolling_mean, EvalResult};
 use crate::update::UpdateMetrics;
+use proxima_protocol::RejectionCounts;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -47,9 +48,18 @@ pub struct MetricsRow {
     pub wall_seconds: f64,
     /// Mean return of the last n_trials training episodes.
     pub train_return_mean: f64,
-    /// Mean return of the last evaluation (NaN before the first).
+    /// Mean return of the greedy evaluation of this update's policy: over all its episodes,
+    /// or, for an evaluation that stopped early because the threshold was out of reach,
+    /// over the episodes it finished (see `test_complete`). NaN when this update's policy
+    /// was not evaluated.
     pub test_return: f64,
-    /// Mean of the last n_trials evaluation means (the tutorial's "mean test rewards").
+    /// Episodes behind `test_return` (0 when this update was not evaluated).
+    pub test_episodes: u64,
+    /// 1 when `test_return` is over every evaluation episode, 0 for a partial evaluation
+    /// (and for an update that was not evaluated).
+    pub test_complete: u8,
+    /// Mean of the last n_trials evaluation means, partial ones included (the tutorial's
+    /// "mean test rewards"); NaN before the first evaluation.
     pub test_return_rolling: f64,
     #[serde(flatten)]
     pub update_metrics: UpdateMetrics,
@@ -70,6 +80,8 @@ const CSV_COLUMNS: &[&str] = &[
     "wall_seconds",
     "train_return_mean",
     "test_return",
+    "test_episodes",
+    "test_complete",
     "test_return_rolling",
     "policy_loss",
     "value_loss",
@@ -90,13 +102,15 @@ impl MetricsRow {
     fn csv_line(&self) -> String {
         let m = &self.update_metrics;
         format!(
-            "{},{},{},{:.4},{:.3},{:.3},{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{},{:.1},{:.3},{},{}",
+            "{},{},{},{:.4},{:.3},{:.3},{},{},{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{},{:.1},{:.3},{},{}",
             self.update,
             self.env_steps,
             self.episodes,
             self.wall_seconds,
             self.train_return_mean,
             self.test_return,
+            self.test_episodes,
+            self.test_complete,
             self.test_return_rolling,
             m.policy_loss,
             m.value_loss,
@@ -130,6 +144,30 @@ fn progress_bar(cfg: &PpoConfig, quiet: bool) -> Option<indicatif::ProgressBar> 
     Some(bar)
 }
 
+/// The counters of everything that happened to a run besides training: rollouts refused,
+/// learner restarts, gradient steps skipped. Part of the checkpoint, so they survive a
+/// restart of the learner.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunCounters {
+    /// Rollouts rejected as invalid, by reason.
+    pub rejections: RejectionCounts,
+    /// Rollouts dropped as older than max_policy_lag (valid, never trained on).
+    pub stale_rollouts: u64,
+    /// How many times the learner was restarted from a checkpoint (resumed).
+    pub learner_restarts: u64,
+    /// Gradient steps skipped because their loss or gradient was not finite.
+    pub skipped_gradient_steps: u64,
+}
+
+/// The latest evaluation and the update whose policy it judged.
+#[derive(Debug, Clone, Copy)]
+struct EvalPoint {
+    update: u64,
+    mean: f64,
+    episodes: u64,
+    complete: bool,
+}
+
 /// Counters and histories of one run.
 pub struct RunLog {
     cfg: PpoConfig,
@@ -141,7 +179,8 @@ pub struct RunLog {
     pub episodes: u64,
     /// Return of every finished training episode, in order.
     pub train_returns: Vec<f64>,
-    /// Mean of every evaluation, in order (NaN for one that gave up early).
+    /// Mean of every evaluation, in order (for one that stopped early, the mean of the
+    /// episodes it finished).
     pub test_returns: Vec<f64>,
     pub policy_losses: Vec<f64>,
     pub value_losses: Vec<f64>,
@@ -150,10 +189,13 @@ pub struct RunLog {
     /// (updates, environment steps) of the policy judged solved, when that evaluation ran
     /// in the background while training went on; None when it is the last update.
     pub solved_at: Option<(u64, u64)>,
-    /// Rollouts rejected as invalid, and dropped as stale, so far (distributed runs).
-    pub rejected_rollouts: u64,
-    pub stale_rollouts: u64,
+    pub counters: RunCounters,
     csv: Option<BufWriter<File>>,
+    /// Rows not yet written: those from the update whose evaluation is still running on.
+    pending_rows: std::collections::VecDeque<MetricsRow>,
+    /// The update whose evaluation runs in the background, if one does.
+    awaiting_eval: Option<u64>,
+    latest_eval: Option<EvalPoint>,
     last_rate_mark: (f64, u64),
     quiet: bool,
     /// A progress bar over the step budget when stdout is a terminal; plain lines otherwise.
@@ -194,16 +236,19 @@ impl RunLog {
             last_eval: None,
             solved: false,
             solved_at: None,
-            rejected_rollouts: 0,
-            stale_rollouts: 0,
+            counters: RunCounters::default(),
             csv,
+            pending_rows: Default::default(),
+            awaiting_eval: None,
+            latest_eval: None,
             last_rate_mark: (0.0, 0),
             quiet,
             bar: progress_bar(cfg, quiet),
         })
     }
 
-    /// Continues the counters and histories of a checkpoint (a resumed run).
+    /// Continues the counters and histories of a checkpoint (a resumed run): this process is
+    /// a restart of the learner.
     pub fn restore(&mut self, state: &crate::checkpoint::TrainingState) {
         self.wall_offset = state.wall_seconds;
         self.updates = state.updates;
@@ -213,6 +258,8 @@ impl RunLog {
         self.test_returns = state.test_returns.clone();
         self.policy_losses = state.policy_losses.clone();
         self.value_losses = state.value_losses.clone();
+        self.counters = state.counters.clone();
+        self.counters.learner_restarts += 1;
         self.solved = false;
         self.last_rate_mark = (state.wall_seconds, state.env_steps);
         self.start = Instant::now();
@@ -223,18 +270,28 @@ impl RunLog {
         self.wall_offset + self.start.elapsed().as_secs_f64()
     }
 
-    pub fn add_episodes(&mut self, returns: impl IntoIterator<Item = f64>) {
+    /// Counts a trained-on rollout's (or episode's) steps and finished episodes. Only data
+    /// that is trained on counts: it spends the budget and moves the schedule.
+    pub fn add_experience(&mut self, steps: u64, returns: impl IntoIterator<Item = f64>) {
+        self.env_steps += steps;
         for r in returns {
             self.train_returns.push(r);
             self.episodes += 1;
         }
     }
 
-    /// Records an evaluation and decides whether the run is solved by the configured criterion.
-    /// An evaluation that gave up early is recorded as NaN (its mean is only a bound).
-    pub fn add_eval(&mut self, eval: EvalResult) {
-        self.test_returns
-            .push(if eval.complete { eval.mean } else { f64::NAN });
+    /// Says that the policy of `update` (not yet recorded) is being evaluated in the
+    /// background: its row, and every row after it, waits for that evaluation's result, so
+    /// that `metrics.csv` records the evaluation against the update it judged.
+    pub fn await_eval(&mut self, update: u64) {
+        self.awaiting_eval = Some(update);
+    }
+
+    /// Records the evaluation of `update`'s policy and decides whether the run is solved by
+    /// the configured criterion. A partial evaluation (stopped early, below the threshold)
+    /// is recorded with the mean of the episodes it finished.
+    pub fn add_eval(&mut self, update: u64, eval: EvalResult) -> std::io::Result<()> {
+        self.test_returns.push(eval.mean);
         self.solved = match self.cfg.solved_criterion {
             SolvedCriterion::GreedyMean => eval.solved(self.cfg.reward_threshold),
             // The tutorial takes the mean of however many test episodes there are, so one
@@ -246,21 +303,33 @@ impl RunLog {
                     && rolling_mean(&self.test_returns, n) >= self.cfg.reward_threshold
             }
         };
+        let point = EvalPoint {
+            update,
+            mean: eval.mean,
+            episodes: eval.returns.len() as u64,
+            complete: eval.complete,
+        };
+        self.latest_eval = Some(point);
         self.last_eval = Some(eval);
+        let rolling = rolling_mean(&self.test_returns, self.cfg.n_trials as usize);
+        for row in self.pending_rows.iter_mut().filter(|r| r.update >= update) {
+            if row.update == update {
+                fill_eval(row, &point);
+            }
+            row.test_return_rolling = rolling;
+        }
+        if self.awaiting_eval == Some(update) {
+            self.awaiting_eval = None;
+        }
+        self.write_ready_rows()
     }
 
     /// Records one update's metrics (the counters must already include its steps), appends
-    /// the CSV row and prints a progress line every print_interval updates.
-    pub fn add_update(
-        &mut self,
-        m: UpdateMetrics,
-        policy_lag: f64,
-        rejected: u64,
-        stale: u64,
-    ) -> std::io::Result<MetricsRow> {
+    /// the CSV row and prints a progress line every print_interval updates; a row waits
+    /// while an evaluation of its update or an earlier one is running (see [`Self::await_eval`]).
+    pub fn add_update(&mut self, m: UpdateMetrics, policy_lag: f64) -> std::io::Result<()> {
         self.updates += 1;
-        self.rejected_rollouts = rejected;
-        self.stale_rollouts = stale;
+        self.counters.skipped_gradient_steps += u64::from(m.skipped_steps);
         self.policy_losses.push(m.policy_loss);
         self.value_losses.push(m.value_loss);
         let now = self.wall_seconds();
@@ -272,23 +341,24 @@ impl RunLog {
         };
         self.last_rate_mark = (now, self.env_steps);
         let n = self.cfg.n_trials as usize;
-        let row = MetricsRow {
+        let mut row = MetricsRow {
             update: self.updates,
             env_steps: self.env_steps,
             episodes: self.episodes,
             wall_seconds: now,
             train_return_mean: rolling_mean(&self.train_returns, n),
-            test_return: self.test_returns.last().copied().unwrap_or(f64::NAN),
+            test_return: f64::NAN,
+            test_episodes: 0,
+            test_complete: 0,
             test_return_rolling: rolling_mean(&self.test_returns, n),
             update_metrics: m,
             steps_per_second,
             policy_lag,
-            rejected_rollouts: rejected,
-            stale_rollouts: stale,
+            rejected_rollouts: self.counters.rejections.total(),
+            stale_rollouts: self.counters.stale_rollouts,
         };
-        if let Some(w) = &mut self.csv {
-            writeln!(w, "{}", row.csv_line())?;
-            w.flush()?;
+        if let Some(p) = self.latest_eval.filter(|p| p.update == row.update) {
+            fill_eval(&mut row, &p);
         }
         if let Some(bar) = &self.bar {
             bar.set_position(self.env_steps);
@@ -297,10 +367,35 @@ impl RunLog {
                 row.update, row.train_return_mean, steps_per_second
             ));
         }
-        if !self.quiet && self.updates % self.cfg.print_interval as u64 == 0 {
-            self.print(&self.progress_line(&row));
+        self.pending_rows.push_back(row);
+        self.write_ready_rows()
+    }
+
+    /// Writes (and prints) every pending row that no running evaluation can still change.
+    fn write_ready_rows(&mut self) -> std::io::Result<()> {
+        while let Some(row) = self.pending_rows.front() {
+            if self.awaiting_eval.is_some_and(|u| row.update >= u) {
+                break;
+            }
+            let row = self.pending_rows.pop_front().expect("front exists");
+            if let Some(w) = &mut self.csv {
+                writeln!(w, "{}", row.csv_line())?;
+            }
+            if !self.quiet && row.update % self.cfg.print_interval as u64 == 0 {
+                self.print(&self.progress_line(&row));
+            }
         }
-        Ok(row)
+        if let Some(w) = &mut self.csv {
+            w.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes every row still pending: the run ends, and an evaluation still running will
+    /// not be recorded.
+    pub fn flush_rows(&mut self) -> std::io::Result<()> {
+        self.awaiting_eval = None;
+        self.write_ready_rows()
     }
 
     /// Prints a line above the progress bar (or plainly without one).
@@ -325,18 +420,19 @@ impl RunLog {
             let tail = &xs[xs.len().saturating_sub(n)..];
             tail.iter().map(|x| x.abs()).sum::<f64>() / tail.len().max(1) as f64
         };
-        // NaN: every recent evaluation stopped early, below the threshold.
-        let test = if row.test_return_rolling.is_nan() {
-            format!("<{}", self.cfg.reward_threshold)
+        // NaN only before the first evaluation.
+        let rolling = if row.test_return_rolling.is_nan() {
+            "-".to_string()
         } else {
             format!("{:.1}", row.test_return_rolling)
         };
         format!(
-            "Update: {:4} | Steps: {:7} | Mean Train Rewards: {:5.1} | Mean Test Rewards: {:>5} | Mean Abs Policy Loss: {:5.2} | Mean Abs Value Loss: {:5.2} | {:7.0} steps/s | lag {:.2}",
+            "Update: {:4} | Steps: {:7} | Mean Train Rewards: {:5.1} | Mean Test Rewards: {:>5} | Test: {:>14} | Mean Abs Policy Loss: {:5.2} | Mean Abs Value Loss: {:5.2} | {:7.0} steps/s | lag {:.2}",
             row.update,
             row.env_steps,
             row.train_return_mean,
-            test,
+            rolling,
+            test_cell(row),
             mean_abs(&self.policy_losses),
             mean_abs(&self.value_losses),
             row.steps_per_second,
@@ -373,7 +469,11 @@ impl RunLog {
                         e.returns.len()
                     )
                 } else {
-                    "last evaluation: below the threshold".to_string()
+                    format!(
+                        "last evaluation: stopped below the threshold, mean {:.1} over the {} episodes it finished",
+                        e.mean,
+                        e.returns.len()
+                    )
                 }
             })
             .unwrap_or_else(|| "no evaluation yet".into());
@@ -393,5 +493,23 @@ impl RunLog {
                 self.wall_seconds()
             ),
         }
+    }
+}
+
+fn fill_eval(row: &mut MetricsRow, p: &EvalPoint) {
+    row.test_return = p.mean;
+    row.test_episodes = p.episodes;
+    row.test_complete = p.complete as u8;
+}
+
+/// The evaluation of a row's update for the progress line: `483.0`, `212.4 (12 ep)` for a
+/// partial one, `-` when that update was not evaluated.
+fn test_cell(row: &MetricsRow) -> String {
+    if row.test_episodes == 0 {
+        "-".into()
+    } else if row.test_complete == 1 {
+        format!("{:.1}", row.test_return)
+    } else {
+        format!("{:.1} ({} ep)", row.test_return, row.test_episodes)
     }
 }

@@ -1,23 +1,28 @@
 //! The learner process of a distributed run: publishes the run spec and the weights,
 //! waits for rollouts (event-driven, no busy polling), validates them, drops stale ones,
 //! runs the update, evaluates, checkpoints and finally tells the actors to stop.
+//!
+//! [`run_learner`] is the driver; each of its steps is a method of [`Learner`] below, in
+//! the order the driver calls them.
 
 use crate::background_eval::{BackgroundEvaluator, EvalJob};
-use crate::batch::{BatchBuilder, Segment};
+use crate::batch::{Batch, BatchBuilder, Segment};
+use crate::behavior_check::RecentPolicies;
 use crate::checkpoint;
 use crate::config::PpoConfig;
-use crate::local::{
+use crate::run_log::{RunLog, StopReason};
+use crate::summary::Summary;
+use crate::training::{
     confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, start_run, train_on_batch,
     training_state, RunStart,
 };
-use crate::run_log::{RunLog, StopReason};
-use crate::summary::Summary;
 use anyhow::Result;
 use proxima_protocol::{
-    open_node, shutdown, unix_ms_now, ControlPublisher, Received, RejectionCounts,
-    RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidationContext,
-    WeightsPublisher, PROTOCOL_VERSION,
+    open_node, shutdown, unix_ms_now, ControlPublisher, Node, Received, Rejection,
+    RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidRollout,
+    ValidationContext, ValueBounds, WeightsPublisher, PROTOCOL_VERSION,
 };
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -36,6 +41,8 @@ pub struct ServiceOptions {
 const REPUBLISH_EVERY: Duration = Duration::from_millis(200);
 /// At most one log line per rejection reason per this interval.
 const REJECTION_LOG_EVERY: Duration = Duration::from_secs(2);
+/// Say that the learner waits for actors after this long without a rollout.
+const TELL_WAITING_AFTER: Duration = Duration::from_secs(3);
 
 /// Rollouts per weights version each actor may publish: its share of a batch, times
 /// (1 + max_policy_lag) so that in asynchronous mode actors keep collecting while the
@@ -45,252 +52,444 @@ pub fn segments_per_version(cfg: &PpoConfig, num_actors: u32) -> u32 {
     share * (1 + cfg.max_policy_lag)
 }
 
-/// Runs the learner of a distributed run to its end.
+/// Runs the learner of a distributed run to its end: one update per turn of the loop.
 pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
-    let learner_start = unix_ms_now();
-    let node = open_node(&opts.run, "learner")?;
-    let RunStart {
-        mut updater,
-        mut log,
-        obs_dim,
-        num_actions,
-        device,
-        resumed_version,
-    } = start_run(cfg, Some(&opts.run_dir), opts.resume, opts.quiet)?;
-    let arch = updater.policy.arch().clone();
-
-    let spec = RunSpec {
-        protocol_version: PROTOCOL_VERSION,
-        run_name: opts.run.clone(),
-        env_id: cfg.env_id.clone(),
-        obs_dim: obs_dim as u32,
-        num_actions: num_actions as u32,
-        policy_json: serde_json::to_string(&arch)?,
-        num_params: arch.num_params() as u64,
-        num_actors: opts.num_actors,
-        num_envs: cfg.num_envs,
-        rollout_steps: cfg.rollout_steps,
-        synchronous: cfg.synchronous,
-        segments_per_version: segments_per_version(cfg, opts.num_actors),
-        seed: cfg.seed,
-        learner_pid: std::process::id(),
-        learner_start_unix_ms: learner_start,
+    let mut learner = Learner::start(cfg, opts)?;
+    let reason = loop {
+        let (batch, policy_lag) = match learner.gather_batch()? {
+            Gathered::Batch { batch, policy_lag } => (batch, policy_lag),
+            Gathered::Stop(reason) => break reason,
+        };
+        learner.train_and_publish(&batch, policy_lag)?;
+        if let Some(reason) = learner.collect_evaluation()? {
+            break reason;
+        }
+        if let Some(reason) = learner.log.stop_reason() {
+            break reason;
+        }
+        learner.checkpoint()?;
     };
-    let layout = spec.layout()?;
-    let mut spec_pub = RunSpecPublisher::new(&node)?;
-    let mut weights_pub = WeightsPublisher::new(&node, arch.num_params(), learner_start)?;
-    let mut control = ControlPublisher::new(&node, learner_start)?;
-    let mut rollouts = RolloutSubscriber::new(&node)?;
-    let mut ready = RolloutReadyListener::new(&node)?;
-    let mut host_weights = vec![0f32; arch.num_params()];
-    let mut version = resumed_version.unwrap_or(0);
-    updater.policy.pack_into(&mut host_weights)?;
-    spec_pub.publish(&spec)?;
-    weights_pub.publish(version, &host_weights)?;
+    learner.finish(reason)
+}
 
-    let needed = if cfg.synchronous {
-        (segments_per_version(cfg, opts.num_actors) * opts.num_actors) as usize
-    } else {
-        cfg.segments_per_batch() as usize
-    };
-    let mut rejections = RejectionCounts::new();
-    let mut rejection_logged: std::collections::HashMap<&'static str, Instant> = Default::default();
-    let mut stale = 0u64;
-    let mut builder = BatchBuilder::default();
-    let mut last_republish = Instant::now();
-    let mut last_rollout = Instant::now();
-    let mut told_waiting = false;
+/// What gathering a batch ended with.
+enum Gathered {
+    /// A full batch, and the mean policy lag of its rollouts.
+    Batch { batch: Batch, policy_lag: f64 },
+    /// The run must stop before this batch was full.
+    Stop(StopReason),
+}
 
-    // Asynchronous runs evaluate on a thread of their own; synchronous runs inline, so
-    // that where they stop does not depend on timing.
-    let mut background = if cfg.synchronous {
-        None
-    } else {
-        Some(
-            BackgroundEvaluator::new(
-                &arch,
-                &cfg.env_id,
-                cfg.eval_episodes as usize,
-                give_up_below(cfg),
-                cfg.reward_threshold,
-                confirm_episodes(cfg),
+/// Everything the learner process holds during a run. Field order is drop order: the
+/// ports go before the node they belong to.
+struct Learner<'a> {
+    cfg: &'a PpoConfig,
+    opts: &'a ServiceOptions,
+    updater: crate::update::PpoUpdater,
+    log: RunLog,
+    spec_pub: RunSpecPublisher,
+    weights: WeightsOut,
+    control: ControlPublisher,
+    rollouts: RolloutSubscriber,
+    ready: RolloutReadyListener,
+    /// What every rollout is checked against; `current_policy_version` follows `version`.
+    ctx: ValidationContext,
+    /// The newest published policy version.
+    version: u64,
+    /// Whether behavior log-probs can be replayed (not when acting with dropout).
+    check_behavior: bool,
+    /// Rollouts per batch.
+    needed: usize,
+    builder: BatchBuilder,
+    device: tch::Device,
+    obs_dim: usize,
+    rejection_logged: HashMap<&'static str, Instant>,
+    last_republish: Instant,
+    last_rollout: Instant,
+    told_waiting: bool,
+    /// Asynchronous runs evaluate on a thread of their own; synchronous runs inline, so
+    /// that where they stop does not depend on timing.
+    background: Option<BackgroundEvaluator>,
+    evals_started: u64,
+    /// The snapshot a background evaluation judged solved: the policy the run keeps.
+    solved_snapshot: Option<EvalJob>,
+    /// Held, never read: the node must outlive every port above.
+    _node: Node,
+}
+
+impl<'a> Learner<'a> {
+    /// Builds the network (or resumes it from the checkpoint), opens the run's services,
+    /// publishes the run spec and weights version 0 (or the checkpoint's version).
+    fn start(cfg: &'a PpoConfig, opts: &'a ServiceOptions) -> Result<Self> {
+        let learner_start = unix_ms_now();
+        let node = open_node(&opts.run, "learner")?;
+        let RunStart {
+            updater,
+            log,
+            obs_dim,
+            num_actions,
+            device,
+            resumed_version,
+            env_spec,
+        } = start_run(cfg, Some(&opts.run_dir), opts.resume, opts.quiet)?;
+        let arch = updater.policy.arch().clone();
+        let spec = RunSpec {
+            protocol_version: PROTOCOL_VERSION,
+            run_name: opts.run.clone(),
+            env_id: cfg.env_id.clone(),
+            obs_dim: obs_dim as u32,
+            num_actions: num_actions as u32,
+            policy_json: serde_json::to_string(&arch)?,
+            num_params: arch.num_params() as u64,
+            num_actors: opts.num_actors,
+            num_envs: cfg.num_envs,
+            rollout_steps: cfg.rollout_steps,
+            synchronous: cfg.synchronous,
+            segments_per_version: segments_per_version(cfg, opts.num_actors),
+            seed: cfg.seed,
+            learner_pid: std::process::id(),
+            learner_start_unix_ms: learner_start,
+        };
+        let layout = spec.layout()?;
+        let (obs_low, obs_high) = match &env_spec.observation_space {
+            proxima_envs::Space::Box { low, high } => (low.clone(), high.clone()),
+            other => (
+                vec![f32::NEG_INFINITY; other.dim()],
+                vec![f32::INFINITY; other.dim()],
+            ),
+        };
+        let ctx = ValidationContext {
+            layout,
+            num_actions: num_actions as u32,
+            num_actors: opts.num_actors,
+            current_policy_version: 0,
+            learner_start_unix_ms: learner_start,
+            bounds: ValueBounds {
+                obs_low,
+                obs_high,
+                reward_low: env_spec.reward_range.0 as f32,
+                reward_high: env_spec.reward_range.1 as f32,
+                max_episode_steps: env_spec.max_episode_steps,
+            },
+        };
+        let background = if cfg.synchronous {
+            None
+        } else {
+            Some(
+                BackgroundEvaluator::new(
+                    &arch,
+                    &cfg.env_id,
+                    cfg.eval_episodes as usize,
+                    give_up_below(cfg),
+                    cfg.reward_threshold,
+                    confirm_episodes(cfg),
+                )
+                .map_err(anyhow::Error::msg)?,
             )
-            .map_err(anyhow::Error::msg)?,
-        )
-    };
-    let mut evals_started = 0u64;
-    let mut solved_snapshot: Option<EvalJob> = None;
-    let reason = 'training: loop {
-        // Gather one batch.
+        };
+        let needed = if cfg.synchronous {
+            (segments_per_version(cfg, opts.num_actors) * opts.num_actors) as usize
+        } else {
+            cfg.segments_per_batch() as usize
+        };
+        let mut learner = Learner {
+            cfg,
+            opts,
+            log,
+            spec_pub: RunSpecPublisher::new(&node)?,
+            weights: WeightsOut {
+                publisher: WeightsPublisher::new(&node, arch.num_params(), learner_start)?,
+                host_weights: vec![0f32; arch.num_params()],
+                recent: RecentPolicies::new(&arch, cfg.max_policy_lag as usize),
+            },
+            control: ControlPublisher::new(&node, learner_start)?,
+            rollouts: RolloutSubscriber::new(&node)?,
+            ready: RolloutReadyListener::new(&node)?,
+            ctx,
+            version: resumed_version.unwrap_or(0),
+            check_behavior: arch.dropout == 0.0,
+            needed,
+            builder: BatchBuilder::default(),
+            device,
+            obs_dim,
+            rejection_logged: HashMap::new(),
+            last_republish: Instant::now(),
+            last_rollout: Instant::now(),
+            told_waiting: false,
+            background,
+            evals_started: 0,
+            solved_snapshot: None,
+            updater,
+            _node: node,
+        };
+        learner.spec_pub.publish(&spec)?;
+        learner
+            .weights
+            .publish(&learner.updater.policy, learner.version)?;
+        learner.ctx.current_policy_version = learner.version;
+        Ok(learner)
+    }
+
+    /// Waits for rollouts (woken by the actors' events) until a batch is full: each one
+    /// validated, checked against the policy that acted, dropped when stale.
+    fn gather_batch(&mut self) -> Result<Gathered> {
         let mut lag_sum = 0u64;
-        while builder.segments() < needed {
+        while self.builder.segments() < self.needed {
             if shutdown::requested() {
-                break 'training StopReason::Interrupted;
+                return Ok(Gathered::Stop(StopReason::Interrupted));
             }
-            if let Some(job) = poll_background(&mut background, &mut log, cfg)? {
-                solved_snapshot = Some(job);
-                break 'training StopReason::Solved;
+            if let Some(reason) = self.collect_evaluation()? {
+                return Ok(Gathered::Stop(reason));
             }
-            if cfg.max_seconds > 0.0 && log.wall_seconds() >= cfg.max_seconds {
-                break 'training StopReason::MaxSeconds;
+            if self.cfg.max_seconds > 0.0 && self.log.wall_seconds() >= self.cfg.max_seconds {
+                return Ok(Gathered::Stop(StopReason::MaxSeconds));
             }
-            ready.wait(Duration::from_millis(20))?;
-            let ctx = ValidationContext {
-                layout,
-                num_actions: num_actions as u32,
-                num_actors: opts.num_actors,
-                current_policy_version: version,
-                learner_start_unix_ms: learner_start,
-            };
-            while builder.segments() < needed {
-                let Some(received) = rollouts.receive(&ctx)? else {
+            self.ready.wait(Duration::from_millis(20))?;
+            while self.builder.segments() < self.needed {
+                let Some(received) = self.rollouts.receive(&self.ctx)? else {
                     break;
                 };
-                last_rollout = Instant::now();
-                told_waiting = false;
+                self.last_rollout = Instant::now();
+                self.told_waiting = false;
                 match received {
-                    Received::Rejected(r) => {
-                        rejections.record(r);
-                        let now = Instant::now();
-                        let due = rejection_logged
-                            .get(r.as_str())
-                            .is_none_or(|t| now.duration_since(*t) > REJECTION_LOG_EVERY);
-                        if due {
-                            rejection_logged.insert(r.as_str(), now);
-                            let who = rollouts
-                                .last_rejected_header()
-                                .map(|h| format!("claimed actor {} seq {}", h.actor_id, h.seq))
-                                .unwrap_or_default();
-                            eprintln!(
-                                "learner: rejected a rollout ({}; {who}); {} rejected so far: {rejections}",
-                                r.as_str(),
-                                rejections.total()
-                            );
-                        }
-                    }
+                    Received::Rejected(r) => self.reject(r),
                     Received::Valid(v) => {
-                        let h = *v.header();
-                        let sections = v.sections();
-                        log.env_steps += layout.steps_envs() as u64;
-                        log.add_episodes(sections.episode_returns.iter().map(|&r| r as f64));
-                        let lag = version - h.policy_version;
-                        let acceptable = if cfg.synchronous {
-                            lag == 0
-                        } else {
-                            lag <= cfg.max_policy_lag as u64
-                        };
-                        if !acceptable {
-                            stale += 1;
-                            continue;
+                        if let Some(lag) = self.accept(&v)? {
+                            lag_sum += lag;
                         }
-                        lag_sum += lag;
-                        let seg = Segment::from_sections(&layout, &sections);
-                        builder.push(&updater.policy, &seg, (h.actor_id, h.seq), cfg)?;
                     }
                 }
             }
-            if last_republish.elapsed() >= REPUBLISH_EVERY {
-                spec_pub.republish()?;
-                weights_pub.republish()?;
-                last_republish = Instant::now();
-            }
-            if !told_waiting && last_rollout.elapsed() > Duration::from_secs(3) && !opts.quiet {
-                eprintln!(
-                    "learner: waiting for actors of run '{}' (start them with: actor --run {})",
-                    opts.run, opts.run
-                );
-                told_waiting = true;
-            }
+            self.keep_actors_informed()?;
         }
-        let segments = builder.segments();
-        let batch = builder.finish(obs_dim, device)?;
-        version += 1;
-        let metrics = train_on_batch(
-            cfg,
-            &mut updater,
-            &mut log,
-            &batch,
-            |u| {
-                u.policy.pack_into(&mut host_weights)?;
-                weights_pub.publish(version, &host_weights)?;
-                Ok(())
-            },
-            background.is_none(),
-        )?;
-        log.add_update(
-            metrics,
-            lag_sum as f64 / segments.max(1) as f64,
-            rejections.total(),
-            stale,
-        )?;
-        if let Some(bg) = &mut background {
-            if log.updates % cfg.eval_interval as u64 == 0 && !bg.is_busy() {
-                bg.submit(EvalJob {
-                    update: log.updates,
-                    env_steps: log.env_steps,
-                    weights: host_weights.clone(),
-                    seed: eval_seed(cfg.seed, evals_started),
-                });
-                evals_started += 1;
-            }
-            if let Some(job) = poll_background(&mut background, &mut log, cfg)? {
-                solved_snapshot = Some(job);
-                break StopReason::Solved;
-            }
-        }
-        if let Some(r) = log.stop_reason() {
-            break r;
-        }
-        maybe_checkpoint(cfg, Some(&opts.run_dir), &updater, &log)?;
-    };
-    // Tell the actors first, so they stop stepping while the checkpoint is written.
-    control.send_stop(0)?;
-    drop(background);
-    if let Some(job) = &solved_snapshot {
-        // Keep the policy that was judged solved, not the one trained since.
-        updater.policy.load_flat(&job.weights)?;
-        log.solved_at = Some((job.update, job.env_steps));
+        let segments = self.builder.segments();
+        let batch = self.builder.finish(self.obs_dim, self.device)?;
+        Ok(Gathered::Batch {
+            batch,
+            policy_lag: lag_sum as f64 / segments.max(1) as f64,
+        })
     }
-    if !opts.quiet {
-        log.finish_bar();
-        println!("{}", log.final_line(&reason));
-        if rejections.total() > 0 || stale > 0 {
-            println!(
-                "learner: {} rollouts rejected ({rejections}), {stale} dropped as stale",
-                rejections.total()
+
+    /// Adds a valid rollout to the batch unless it is stale or its behavior log-probs are
+    /// not its policy's; only a rollout that is trained on counts toward the step budget and
+    /// the training returns. Returns its policy lag when it was added.
+    fn accept(&mut self, v: &ValidRollout) -> Result<Option<u64>> {
+        let h = *v.header();
+        let sections = v.sections();
+        let lag = self.version - h.policy_version;
+        let acceptable = if self.cfg.synchronous {
+            lag == 0
+        } else {
+            lag <= self.cfg.max_policy_lag as u64
+        };
+        if !acceptable {
+            self.log.counters.stale_rollouts += 1;
+            return Ok(None);
+        }
+        let layout = self.ctx.layout;
+        let steps = layout.steps_envs() as usize;
+        if self.check_behavior && lag > 0 {
+            let d = layout.obs_dim() as usize;
+            let matches = self.weights.recent.matches(
+                h.policy_version,
+                &sections.observations[..steps * d],
+                sections.actions,
+                sections.behavior_log_probs,
+            );
+            if matches == Some(false) {
+                self.reject(Rejection::BehaviorMismatch);
+                return Ok(None);
+            }
+        }
+        let seg = Segment::from_sections(&layout, &sections);
+        let check_here = self.check_behavior && lag == 0;
+        let added = self.builder.push(
+            &self.updater.policy,
+            &seg,
+            (h.actor_id, h.seq),
+            self.cfg,
+            check_here,
+        )?;
+        if !added {
+            self.reject(Rejection::BehaviorMismatch);
+            return Ok(None);
+        }
+        self.log.add_experience(
+            steps as u64,
+            sections.episode_returns.iter().map(|&r| r as f64),
+        );
+        Ok(Some(lag))
+    }
+
+    /// Counts a rejected rollout and logs it (at most one line per reason per interval).
+    fn reject(&mut self, r: Rejection) {
+        self.log.counters.rejections.record(r);
+        let now = Instant::now();
+        let due = self
+            .rejection_logged
+            .get(r.as_str())
+            .is_none_or(|t| now.duration_since(*t) > REJECTION_LOG_EVERY);
+        if due {
+            self.rejection_logged.insert(r.as_str(), now);
+            let who = self
+                .rollouts
+                .last_rejected_header()
+                .map(|h| format!("claimed actor {} seq {}", h.actor_id, h.seq))
+                .unwrap_or_default();
+            let counts = &self.log.counters.rejections;
+            eprintln!(
+                "learner: rejected a rollout ({}; {who}); {} rejected so far: {counts}",
+                r.as_str(),
+                counts.total()
             );
         }
     }
-    checkpoint::save(
-        &opts.run_dir,
-        &cfg.env_id,
-        &updater.policy,
-        &updater.adam,
-        &training_state(cfg, &updater, &log),
-    )?;
-    let summary = Summary::from_log(&log, &reason);
-    summary.write(&opts.run_dir)?;
-    if let Err(e) = crate::plots::write_plots(&opts.run_dir, cfg.reward_threshold) {
-        eprintln!("learner: could not write the plots: {e}");
+
+    /// Re-sends the spec and weights for late joiners, and says when no actor sends.
+    fn keep_actors_informed(&mut self) -> Result<()> {
+        if self.last_republish.elapsed() >= REPUBLISH_EVERY {
+            self.spec_pub.republish()?;
+            self.weights.publisher.republish()?;
+            self.last_republish = Instant::now();
+        }
+        if !self.told_waiting
+            && self.last_rollout.elapsed() > TELL_WAITING_AFTER
+            && !self.opts.quiet
+        {
+            eprintln!(
+                "learner: waiting for actors of run '{}' (start them with: actor --run {})",
+                self.opts.run, self.opts.run
+            );
+            self.told_waiting = true;
+        }
+        Ok(())
     }
-    // Keep the control message available until the actors have left (bounded).
-    control.wait_for_subscribers_to_leave(Duration::from_millis(1500));
-    Ok(summary)
+
+    /// One update on `batch`, the new weights published as the next version, the metrics
+    /// recorded, and (asynchronous runs) the new policy handed to the background evaluator
+    /// when it is free.
+    fn train_and_publish(&mut self, batch: &Batch, policy_lag: f64) -> Result<()> {
+        self.version += 1;
+        let (version, weights) = (self.version, &mut self.weights);
+        // The new weights go out before a synchronous run's inline evaluation: the actors
+        // collect the next batch meanwhile.
+        let metrics = train_on_batch(
+            self.cfg,
+            &mut self.updater,
+            &mut self.log,
+            batch,
+            |u| weights.publish(&u.policy, version),
+            self.background.is_none(),
+        )?;
+        self.ctx.current_policy_version = self.version;
+        let update = self.log.updates + 1;
+        let hand_over = self.background.as_ref().is_some_and(|bg| !bg.is_busy())
+            && update % self.cfg.eval_interval as u64 == 0;
+        if hand_over {
+            // Its row waits for the result, so metrics.csv records it against this update.
+            self.log.await_eval(update);
+        }
+        self.log.add_update(metrics, policy_lag)?;
+        if let (true, Some(bg)) = (hand_over, &mut self.background) {
+            bg.submit(EvalJob {
+                update,
+                env_steps: self.log.env_steps,
+                weights: self.weights.host_weights.clone(),
+                seed: eval_seed(self.cfg.seed, self.evals_started),
+            });
+            self.evals_started += 1;
+        }
+        Ok(())
+    }
+
+    /// Records a finished background evaluation against the update it judged; `Solved`
+    /// when it judged the policy solved (synchronous runs decide inline, in the update).
+    fn collect_evaluation(&mut self) -> Result<Option<StopReason>> {
+        let Some(done) = self.background.as_mut().and_then(|bg| bg.try_result()) else {
+            return Ok(None);
+        };
+        let result = done
+            .result
+            .map_err(|e| anyhow::anyhow!("evaluation failed: {e}"))?;
+        let solved = result.solved(self.cfg.reward_threshold);
+        self.log.add_eval(done.job.update, result)?;
+        if solved {
+            self.solved_snapshot = Some(done.job);
+            return Ok(Some(StopReason::Solved));
+        }
+        Ok(None)
+    }
+
+    /// Writes a checkpoint when one is due.
+    fn checkpoint(&self) -> Result<()> {
+        maybe_checkpoint(self.cfg, Some(&self.opts.run_dir), &self.updater, &self.log)
+    }
+
+    /// Ends the run: tells the actors to stop, keeps the policy that was judged solved,
+    /// prints the final lines, writes the checkpoint, `summary.json` and the plots, and
+    /// waits (bounded) for the actors to leave.
+    fn finish(mut self, reason: StopReason) -> Result<Summary> {
+        // Tell the actors first, so they stop stepping while the checkpoint is written.
+        self.control.send_stop(0)?;
+        drop(self.background.take());
+        self.log.flush_rows()?;
+        if let Some(job) = &self.solved_snapshot {
+            // Keep the policy that was judged solved, not the one trained since.
+            self.updater.policy.load_flat(&job.weights)?;
+            self.log.solved_at = Some((job.update, job.env_steps));
+        }
+        let (cfg, opts) = (self.cfg, self.opts);
+        if !opts.quiet {
+            self.log.finish_bar();
+            println!("{}", self.log.final_line(&reason));
+            let c = &self.log.counters;
+            if c.rejections.total() > 0 || c.stale_rollouts > 0 {
+                println!(
+                    "learner: {} rollouts rejected ({}), {} dropped as stale",
+                    c.rejections.total(),
+                    c.rejections,
+                    c.stale_rollouts
+                );
+            }
+            if c.skipped_gradient_steps > 0 {
+                println!(
+                    "learner: {} gradient steps skipped (their gradient was not finite)",
+                    c.skipped_gradient_steps
+                );
+            }
+        }
+        checkpoint::save(
+            &opts.run_dir,
+            &cfg.env_id,
+            &self.updater.policy,
+            &self.updater.adam,
+            &training_state(cfg, &self.updater, &self.log),
+        )?;
+        let summary = Summary::from_log(&self.log, &reason);
+        summary.write(&opts.run_dir)?;
+        crate::plots::write_plots_or_say_why(&opts.run_dir, cfg.reward_threshold);
+        // Keep the control message available until the actors have left (bounded).
+        self.control
+            .wait_for_subscribers_to_leave(Duration::from_millis(1500));
+        Ok(summary)
+    }
 }
 
-/// Records a finished background evaluation; returns its job when it found the policy solved.
-fn poll_background(
-    background: &mut Option<BackgroundEvaluator>,
-    log: &mut RunLog,
-    cfg: &PpoConfig,
-) -> Result<Option<EvalJob>> {
-    let Some(done) = background.as_mut().and_then(|bg| bg.try_result()) else {
-        return Ok(None);
-    };
-    let result = done
-        .result
-        .map_err(|e| anyhow::anyhow!("evaluation failed: {e}"))?;
-    let solved = result.solved(cfg.reward_threshold);
-    log.add_eval(result);
-    Ok(solved.then_some(done.job))
+/// Where new weights go: the weights service, and the host copies the behavior check of
+/// lagged rollouts replays.
+struct WeightsOut {
+    publisher: WeightsPublisher,
+    /// `[num_params]` the newest published weights, in layout order.
+    host_weights: Vec<f32>,
+    recent: RecentPolicies,
+}
+
+impl WeightsOut {
+    /// Sends `policy`'s weights as `version`.
+    fn publish(&mut self, policy: &crate::network::Policy, version: u64) -> Result<()> {
+        policy.pack_into(&mut self.host_weights)?;
+        self.publisher.publish(version, &self.host_weights)?;
+        self.recent.publish(version, &self.host_weights)?;
+        Ok(())
+    }
 }

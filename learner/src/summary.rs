@@ -20,18 +20,24 @@ pub struct Summary {
     pub episodes: u64,
     /// Seconds from the learner's start to the end of the run.
     pub wall_seconds: f64,
-    /// Mean of the last evaluation (an upper bound when that evaluation gave up early;
-    /// see `eval_complete`), NaN is written as null.
+    /// Mean of the last evaluation (for one that stopped early below the threshold, the
+    /// mean of the episodes it finished: see `eval_complete`); null when it finished none.
     pub eval_mean_return: Option<f64>,
     pub eval_episodes: usize,
     pub eval_complete: bool,
     /// Mean of the confirmation over `confirm_episodes` further fresh episodes, when the
     /// last evaluation reached the threshold and confirmation was asked for.
     pub confirm_mean_return: Option<f64>,
-    /// Rollouts the learner rejected as invalid (see its log for the reasons).
+    /// Rollouts the learner rejected as invalid, over every learner process of the run.
     pub rejected_rollouts: u64,
-    /// Rollouts dropped as older than max_policy_lag.
+    /// The same, by reason (`{"non_finite": 12, ...}`).
+    pub rejections: proxima_protocol::RejectionCounts,
+    /// Rollouts dropped as older than max_policy_lag (never trained on, never counted).
     pub stale_rollouts: u64,
+    /// Times the learner was restarted from its checkpoint during the run.
+    pub learner_restarts: u64,
+    /// Gradient steps skipped because their loss or gradient was not finite.
+    pub skipped_gradient_steps: u64,
 }
 
 impl Summary {
@@ -45,12 +51,19 @@ impl Summary {
             updates_run: log.updates,
             episodes: log.episodes,
             wall_seconds: log.wall_seconds(),
-            eval_mean_return: eval.map(|e| e.mean).filter(|m| m.is_finite()),
+            // A mean of no episodes is no mean.
+            eval_mean_return: eval
+                .filter(|e| !e.returns.is_empty())
+                .map(|e| e.mean)
+                .filter(|m| m.is_finite()),
             eval_episodes: eval.map(|e| e.returns.len()).unwrap_or(0),
             eval_complete: eval.map(|e| e.complete).unwrap_or(false),
             confirm_mean_return: eval.and_then(|e| e.confirm_mean).filter(|m| m.is_finite()),
-            rejected_rollouts: log.rejected_rollouts,
-            stale_rollouts: log.stale_rollouts,
+            rejected_rollouts: log.counters.rejections.total(),
+            rejections: log.counters.rejections.clone(),
+            stale_rollouts: log.counters.stale_rollouts,
+            learner_restarts: log.counters.learner_restarts,
+            skipped_gradient_steps: log.counters.skipped_gradient_steps,
         }
     }
 

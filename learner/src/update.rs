@@ -28,12 +28,15 @@ pub struct UpdateMetrics {
     pub clip_fraction: f64,
     /// Explained variance of the pre-update values on the returns.
     pub explained_variance: f64,
-    /// Global gradient norm before clipping, mean over steps.
+    /// Global gradient norm before clipping, mean over the steps taken.
     pub grad_norm: f64,
     pub learning_rate: f64,
     /// Epochs run (fewer than ppo_steps after an early stop at target_kl).
     pub epochs: u32,
     pub gradient_steps: u32,
+    /// Gradient steps of `gradient_steps` skipped because their gradient was not finite.
+    #[serde(default)]
+    pub skipped_steps: u32,
 }
 
 /// The policy, its optimizer and the generator of minibatch order: everything an update changes.
@@ -85,6 +88,7 @@ impl PpoUpdater {
         let mut sums = Tensor::zeros([5], (Kind::Float, self.policy.device()));
         let mut grad_norm_sum = 0.0;
         let mut steps = 0u32;
+        let mut skipped = 0u32;
         let mut epochs = 0u32;
         let mut measured = 0u32;
         for epoch in 0..cfg.ppo_steps {
@@ -146,9 +150,21 @@ impl PpoUpdater {
                     Some(analytic) => analytic.loss_and_grad(&minibatch, cfg, measure),
                     None => autograd_loss_and_grad(&self.policy, &minibatch, cfg, measure),
                 };
-                if cfg.max_grad_norm > 0.0 {
-                    grad_norm_sum += clip_grad_norm(&grad, cfg.max_grad_norm);
+                // A gradient that is not finite (an absurd value that got past validation,
+                // an overflow) would poison every weight through Adam's moments: the step
+                // is skipped and counted instead, and the update goes on.
+                let norm = if cfg.max_grad_norm > 0.0 {
+                    clip_grad_norm(&grad, cfg.max_grad_norm)
+                } else {
+                    grad.norm().double_value(&[])
+                };
+                if !norm.is_finite() {
+                    skipped += 1;
+                    steps += 1;
+                    epoch_steps += 1;
+                    continue;
                 }
+                grad_norm_sum += norm;
                 self.adam.step(self.policy.flat(), &grad, lr);
                 if let Some(terms) = terms {
                     if cfg.target_kl > 0.0 {
@@ -175,14 +191,11 @@ impl PpoUpdater {
             approx_kl: s[3] as f64 / k,
             clip_fraction: s[4] as f64 / k,
             explained_variance: batch.explained_variance,
-            grad_norm: if cfg.max_grad_norm > 0.0 {
-                grad_norm_sum / steps.max(1) as f64
-            } else {
-                f64::NAN
-            },
+            grad_norm: grad_norm_sum / (steps - skipped).max(1) as f64,
             learning_rate: lr,
             epochs,
             gradient_steps: steps,
+            skipped_steps: skipped,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Training CartPole-v1 to solved in one process (no shared memory), through the same
 //! collection, batch and update code the learner binary uses.
 
-use proxima_learner::local::train_in_process;
+use proxima_learner::in_process::train_in_process;
 use proxima_learner::run_log::StopReason;
 use proxima_learner::{PpoConfig, Preset};
 

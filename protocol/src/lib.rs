@@ -6,7 +6,8 @@
 //!
 //! - [`run`]: isolation of one training run: the iceoryx2 [`Config`](iceoryx2::config::Config)
 //!   derived from the run name (shm prefix, root path), [`open_node`], and the run's files:
-//!   [`claim_run`] before a run starts, [`remove_run_files`] / [`leftover_files`] after.
+//!   [`claim_run`] before a run starts, [`leave_run`] as each process exits (the last one
+//!   removes the run's files), [`remove_run_files`] / [`leftover_files`].
 //! - [`shutdown`]: the one SIGINT/SIGTERM handler of every proxima process (iceoryx2's own
 //!   signal handling is disabled by [`open_node`]).
 //! - [`spec`]: [`RunSpec`], the learner's description of the run (environment, spaces, policy
@@ -42,7 +43,7 @@ pub mod wire;
 pub use error::ProtocolError;
 pub use layout::{RolloutLayout, RolloutSections, RolloutSectionsMut};
 pub use run::{
-    claim_run, iceoryx_config, leftover_files, open_node, remove_run_files, run_root, shm_prefix,
+    claim_run, iceoryx_config, leave_run, leftover_files, open_node, remove_run_files, run_root, shm_prefix,
     unix_ms_now, validate_run_name, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
 };
 pub use services::{
@@ -51,7 +52,7 @@ pub use services::{
     WeightsPublisher, WeightsReadyListener, WeightsReadyNotifier, WeightsSubscriber,
 };
 pub use spec::RunSpec;
-pub use validate::{validate_rollout, Rejection, RejectionCounts, ValidationContext};
+pub use validate::{validate_rollout, Rejection, RejectionCounts, ValidationContext, ValueBounds};
 pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAND_STOP};
 
 /// Version of this wire protocol. Carried in every message; a process that receives another

@@ -3,8 +3,8 @@
 //! Every process of a run builds its iceoryx2 [`Config`] with [`iceoryx_config`] from the
 //! same run name: a shared-memory prefix ([`shm_prefix`]) and a root path ([`run_root`]) that
 //! are unique to the run, so two runs (or two tests) never see each other's services, nodes or
-//! dead-node clean-up. [`remove_run_files`] deletes what a run leaves behind once all its
-//! processes have exited.
+//! dead-node clean-up. [`leave_run`], called by every process as it exits, deletes what the
+//! run leaves behind once its last process is gone ([`remove_run_files`] does it unconditionally).
 
 use std::io;
 use std::path::{Path as StdPath, PathBuf};
@@ -272,6 +272,60 @@ pub fn claim_run(run_name: &str) -> Result<usize, ProtocolError> {
         path: run_root(run_name),
         source,
     })
+}
+
+/// What every process of a run calls after it has dropped its iceoryx2 node (and every port
+/// of it): when no live node of the run remains, this process was the last one, and it
+/// removes the run's files ([`remove_run_files`]). Returns whether it removed them.
+///
+/// So a run leaves nothing behind however it was started (by `launch`, by hand, by a script)
+/// and whichever process ends last. Two processes that leave at the same moment are
+/// serialised by an exclusive `flock` on the run's root directory: the one that takes the
+/// lock second sees the first one's node gone, so one of them always cleans up. Dead nodes
+/// (a SIGKILLed peer) do not count as live; a node this user cannot read does, and then
+/// nothing is removed.
+pub fn leave_run(run_name: &str) -> Result<bool, ProtocolError> {
+    init_iceoryx_logging();
+    let cfg = iceoryx_config(run_name)?;
+    let root = run_root(run_name);
+    let Ok(dir) = std::fs::File::open(&root) else {
+        // Already removed by the process that left before this one.
+        return Ok(false);
+    };
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock on a file descriptor this function owns; released when `dir` closes.
+    if unsafe { libc::flock(dir.as_raw_fd(), libc::LOCK_EX) } != 0 {
+        return Err(ProtocolError::Io {
+            what: "cannot lock the run's root directory",
+            path: root,
+            source: io::Error::last_os_error(),
+        });
+    }
+    if !root.exists() {
+        return Ok(false);
+    }
+    let mut live = 0usize;
+    if root.join("nodes").is_dir() {
+        iceoryx2::node::Node::<ipc::Service>::list(&cfg, |state| {
+            if matches!(state, NodeState::Alive(_) | NodeState::Inaccessible(_)) {
+                live += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| ProtocolError::Config {
+            run: run_name.to_string(),
+            detail: format!("cannot list the run's iceoryx2 nodes: {e:?}"),
+        })?;
+    }
+    if live > 0 {
+        return Ok(false);
+    }
+    remove_run_files(run_name).map_err(|source| ProtocolError::Io {
+        what: "cannot remove the files of the finished run under",
+        path: root,
+        source,
+    })?;
+    Ok(true)
 }
 
 /// Deletes a run's files: `/dev/shm/px_<run>.*` and the run's root directory. Returns how many

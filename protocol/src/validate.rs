@@ -18,8 +18,61 @@ pub const LOG_PROB_TOLERANCE: f32 = 1e-5;
 /// Longest episode length accepted (2^24: f32 represents every integer up to it).
 pub const MAX_EPISODE_LENGTH: f32 = 16_777_216.0;
 
+/// The ranges a rollout's values must lie in: what the environment declares (its
+/// observation space, its rewards, its time limit). Finite values outside them cannot come
+/// from the environment, and one of them (a reward of 1e38) is enough to derail an update.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValueBounds {
+    /// `[obs_dim]` lowest value of each observation component (`-inf` where unbounded).
+    pub obs_low: Vec<f32>,
+    /// `[obs_dim]` highest value of each observation component (`+inf` where unbounded).
+    pub obs_high: Vec<f32>,
+    /// Lowest reward of one step.
+    pub reward_low: f32,
+    /// Highest reward of one step.
+    pub reward_high: f32,
+    /// The environment's time limit: no episode is longer.
+    pub max_episode_steps: u32,
+}
+
+impl ValueBounds {
+    /// No bound on observations and rewards; episodes up to [`MAX_EPISODE_LENGTH`] steps.
+    pub fn unbounded(obs_dim: usize) -> Self {
+        Self {
+            obs_low: vec![f32::NEG_INFINITY; obs_dim],
+            obs_high: vec![f32::INFINITY; obs_dim],
+            reward_low: f32::NEG_INFINITY,
+            reward_high: f32::INFINITY,
+            max_episode_steps: MAX_EPISODE_LENGTH as u32,
+        }
+    }
+
+    /// Largest magnitude an episode's return can have: every step at the larger reward
+    /// bound (infinite when rewards are unbounded).
+    pub fn max_abs_return(&self) -> f32 {
+        self.max_episode_steps as f32 * self.reward_low.abs().max(self.reward_high.abs())
+    }
+
+    fn obs_bounded(&self) -> bool {
+        self.obs_low.iter().chain(&self.obs_high).any(|b| b.is_finite())
+    }
+
+    /// Whether every row of `obs` (`[rows * obs_dim]`) lies within the bounds.
+    fn obs_within(&self, obs: &[f32]) -> bool {
+        let d = self.obs_low.len();
+        if d == 0 || !self.obs_bounded() {
+            return true;
+        }
+        obs.chunks_exact(d).all(|row| {
+            !row.iter()
+                .zip(self.obs_low.iter().zip(&self.obs_high))
+                .fold(false, |acc, (v, (lo, hi))| acc | (*v < *lo) | (*v > *hi))
+        })
+    }
+}
+
 /// What the learner expects of every rollout.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ValidationContext {
     /// The run's layout (from the [`RunSpec`](crate::RunSpec)).
     pub layout: RolloutLayout,
@@ -31,6 +84,8 @@ pub struct ValidationContext {
     pub current_policy_version: u64,
     /// The learner's incarnation; rollouts for another learner are rejected.
     pub learner_start_unix_ms: u64,
+    /// Ranges of observations, rewards and episode lengths.
+    pub bounds: ValueBounds,
 }
 
 /// Why a rollout was rejected: one variant per reason, checked in declaration order.
@@ -64,13 +119,23 @@ pub enum Rejection {
     FinalObservationWithoutEnd,
     /// `num_episodes` differs from the number of steps flagged terminated or truncated.
     EpisodeCountMismatch,
-    /// An episode length is not an integer in `1..=MAX_EPISODE_LENGTH`.
+    /// An episode length is not an integer in `1..=max_episode_steps`.
     BadEpisodeLength,
+    /// An observation (or final observation) lies outside the observation space.
+    ObservationOutOfRange,
+    /// A reward lies outside the environment's reward range.
+    RewardOutOfRange,
+    /// An episode return is larger in magnitude than the time limit times the largest reward.
+    EpisodeReturnOutOfRange,
+    /// The behavior log-probabilities disagree with what the policy version that acted gives
+    /// for the same observations and actions (checked by the learner, which keeps that
+    /// version; see `proxima_learner`'s behavior check).
+    BehaviorMismatch,
 }
 
 impl Rejection {
     /// Every variant, in declaration order (index = position in [`RejectionCounts`]).
-    pub const ALL: [Rejection; 15] = [
+    pub const ALL: [Rejection; 19] = [
         Rejection::WrongProtocolVersion,
         Rejection::WrongLearnerIncarnation,
         Rejection::UnknownActor,
@@ -86,6 +151,10 @@ impl Rejection {
         Rejection::FinalObservationWithoutEnd,
         Rejection::EpisodeCountMismatch,
         Rejection::BadEpisodeLength,
+        Rejection::ObservationOutOfRange,
+        Rejection::RewardOutOfRange,
+        Rejection::EpisodeReturnOutOfRange,
+        Rejection::BehaviorMismatch,
     ];
 
     /// Stable snake_case name, for logs and metrics.
@@ -106,6 +175,10 @@ impl Rejection {
             Rejection::FinalObservationWithoutEnd => "final_observation_without_end",
             Rejection::EpisodeCountMismatch => "episode_count_mismatch",
             Rejection::BadEpisodeLength => "bad_episode_length",
+            Rejection::ObservationOutOfRange => "observation_out_of_range",
+            Rejection::RewardOutOfRange => "reward_out_of_range",
+            Rejection::EpisodeReturnOutOfRange => "episode_return_out_of_range",
+            Rejection::BehaviorMismatch => "behavior_mismatch",
         }
     }
 
@@ -158,6 +231,37 @@ impl RejectionCounts {
     }
 }
 
+/// Saved (in checkpoints, summaries) as a map from reason name to count, reasons with a
+/// zero count left out: `{"non_finite": 2, "unknown_actor": 1}`.
+impl serde::Serialize for RejectionCounts {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(None)?;
+        for (r, n) in self.iter() {
+            map.serialize_entry(r.as_str(), &n)?;
+        }
+        map.end()
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for RejectionCounts {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let map = std::collections::BTreeMap::<String, u64>::deserialize(d)?;
+        let mut counts = RejectionCounts::new();
+        for (name, n) in map {
+            let r = Rejection::ALL
+                .iter()
+                .find(|r| r.as_str() == name)
+                .ok_or_else(|| {
+                    serde::de::Error::custom(format!("unknown rejection reason {name:?}"))
+                })?;
+            counts.counts[r.index()] += n;
+            counts.total += n;
+        }
+        Ok(counts)
+    }
+}
+
 impl fmt::Display for RejectionCounts {
     /// `total=3 (non_finite=2, unknown_actor=1)`, or `total=0`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -181,7 +285,9 @@ impl fmt::Display for RejectionCounts {
 /// count bound, payload length, policy version not in the future, all values finite, actions
 /// integer and in range, flags 0/1, log-probs ≤ [`LOG_PROB_TOLERANCE`], final observations
 /// zero where no episode ended, `num_episodes` equal to the number of ended steps, episode
-/// lengths integer in `1..=MAX_EPISODE_LENGTH`.
+/// lengths integer in `1..=max_episode_steps`, then the value ranges of [`ValueBounds`]:
+/// observations (and final observations) within the observation space, rewards within the
+/// reward range, episode returns within the time limit times the largest reward.
 pub fn validate_rollout(
     header: &RolloutHeader,
     payload: &[f32],
@@ -223,13 +329,38 @@ pub fn validate_rollout(
     if ended != u64::from(header.num_episodes) {
         return Err(Rejection::EpisodeCountMismatch);
     }
+    let max_len = (ctx.bounds.max_episode_steps as f32).min(MAX_EPISODE_LENGTH);
     if s.episode_lengths
         .iter()
-        .any(|n| n.fract() != 0.0 || *n < 1.0 || *n > MAX_EPISODE_LENGTH)
+        .any(|n| n.fract() != 0.0 || *n < 1.0 || *n > max_len)
     {
         return Err(Rejection::BadEpisodeLength);
     }
+    let b = &ctx.bounds;
+    if !b.obs_within(s.observations) || !obs_within_where_ended(b, &s) {
+        return Err(Rejection::ObservationOutOfRange);
+    }
+    if !none_is(s.rewards, |r| r < b.reward_low || r > b.reward_high) {
+        return Err(Rejection::RewardOutOfRange);
+    }
+    let max_return = b.max_abs_return();
+    if s.episode_returns.iter().any(|r| r.abs() > max_return) {
+        return Err(Rejection::EpisodeReturnOutOfRange);
+    }
     Ok(())
+}
+
+/// Final observations are zero where no episode ended (checked before); where one did,
+/// they are observations and must lie within the bounds.
+fn obs_within_where_ended(b: &ValueBounds, s: &RolloutSections<'_>) -> bool {
+    let d = b.obs_low.len();
+    if d == 0 || !b.obs_bounded() {
+        return true;
+    }
+    s.final_observations
+        .chunks_exact(d)
+        .zip(s.terminated.iter().zip(s.truncated))
+        .all(|(row, (te, tr))| (*te == 0.0 && *tr == 0.0) || b.obs_within(row))
 }
 
 /// Whether no element of `xs` is `bad`: an OR over blocks of 64 without branches (which
@@ -332,6 +463,7 @@ mod tests {
             num_actors: 2,
             current_policy_version: 10,
             learner_start_unix_ms: 777,
+            bounds: ValueBounds::unbounded(D as usize),
         }
     }
 
@@ -585,6 +717,7 @@ mod tests {
                 num_actors: rng.u32_near(2),
                 current_policy_version: rng.next() % 8,
                 learner_start_unix_ms: rng.next() % 3,
+                bounds: ValueBounds::unbounded(layout.obs_dim() as usize),
             };
             let header = RolloutHeader {
                 protocol_version: if rng.one_in(8) {

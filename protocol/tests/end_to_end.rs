@@ -157,6 +157,7 @@ fn every_service_between_two_nodes() {
         num_actors: spec.num_actors,
         current_policy_version: 4,
         learner_start_unix_ms: spec.learner_start_unix_ms,
+        bounds: proxima_protocol::ValueBounds::unbounded(layout.obs_dim() as usize),
     };
     let started = Instant::now();
     assert!(
@@ -421,6 +422,7 @@ fn full_rollout_queue_drops_instead_of_blocking() {
         num_actors: 1,
         current_policy_version: 0,
         learner_start_unix_ms: 0,
+        bounds: proxima_protocol::ValueBounds::unbounded(layout.obs_dim() as usize),
     };
     let limit = services::settings::ROLLOUT_MAX_BORROWED;
     let mut held = Vec::new();

@@ -445,7 +445,8 @@ fn another_user_can_neither_read_the_weights_nor_inject_rollouts() {
         0,
         "the checkpoint is readable by others: {mode:o}"
     );
-    proxima_protocol::remove_run_files(&run).unwrap();
+    // The learner, the run's only process, removed its files as it left.
+    assert_no_leftovers(&run);
 }
 
 /// Fault: a process opens the run's rollout service and publishes thousands of malformed
@@ -599,7 +600,10 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
         lines < rejected / 4 + 20,
         "{lines} log lines for {rejected} rejections"
     );
+    // The flooding test process is one of the run's processes: it leaves the run as every
+    // proxima process does, and whoever leaves last removes the run's files.
     drop(pubs);
     drop(node);
-    proxima_protocol::remove_run_files(&run).unwrap();
+    proxima_protocol::leave_run(&run).unwrap();
+    assert_no_leftovers(&run);
 }

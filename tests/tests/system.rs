@@ -63,16 +63,17 @@ fn run_cmd(cmd: &mut Command) -> Output {
     run(cmd, RUN_TIMEOUT)
 }
 
-/// The learner and the actor started by hand, learner first: they find each other through
-/// the run name, the run solves, both exit 0.
+/// The README's recipe by hand, learner first: the learner and two actors find each other
+/// through the run name, the run solves, all exit 0, and the last of them to exit removes
+/// every file of the run (nobody else cleans up here: no `launch`, no test clean-up).
 #[test]
-fn learner_and_actor_by_hand_learner_first() {
+fn learner_and_actors_by_hand_learner_first() {
     by_hand(true);
 }
 
-/// The same, actor first: the actor waits for its learner.
+/// The same, actors first: they wait for their learner.
 #[test]
-fn learner_and_actor_by_hand_actor_first() {
+fn learner_and_actors_by_hand_actors_first() {
     by_hand(false);
 }
 
@@ -81,26 +82,31 @@ fn by_hand(learner_first: bool) {
     let run = unique_run("hand");
     let mut learner = Command::new(bin("learner"));
     learner
-        .args(["--run", &run, "--actors", "1", "--seed", "4", "--quiet"])
+        .args(["--run", &run, "--actors", "2", "--seed", "4", "--quiet"])
         .arg("--run-dir")
         .arg(dir.path());
-    let mut actor = Command::new(bin("actor"));
-    actor.args(["--run", &run, "--actor-id", "0", "--learner-timeout", "30"]);
-    let (l, a) = if learner_first {
+    let actor = |id: &str| {
+        let mut a = Command::new(bin("actor"));
+        a.args(["--run", &run, "--actor-id", id, "--learner-timeout", "30"]);
+        a
+    };
+    let (l, a0, a1) = if learner_first {
         let l = spawn(&mut learner);
         std::thread::sleep(Duration::from_millis(300));
-        (l, spawn(&mut actor))
+        (l, spawn(&mut actor("0")), spawn(&mut actor("1")))
     } else {
-        let a = spawn(&mut actor);
+        let a0 = spawn(&mut actor("0"));
+        let a1 = spawn(&mut actor("1"));
         std::thread::sleep(Duration::from_millis(500));
-        (spawn(&mut learner), a)
+        (spawn(&mut learner), a0, a1)
     };
     let lo = wait_with_timeout(l, RUN_TIMEOUT);
-    let ao = wait_with_timeout(a, RUN_TIMEOUT);
+    let ao = [wait_with_timeout(a0, RUN_TIMEOUT), wait_with_timeout(a1, RUN_TIMEOUT)];
     assert_eq!(lo.code(), Some(0), "learner:\n{}\n{}", lo.stdout, lo.stderr);
-    assert_eq!(ao.code(), Some(0), "actor:\n{}\n{}", ao.stdout, ao.stderr);
+    for a in &ao {
+        assert_eq!(a.code(), Some(0), "actor:\n{}\n{}", a.stdout, a.stderr);
+    }
     assert_eq!(summary(dir.path())["solved"], true);
-    proxima_protocol::remove_run_files(&run).unwrap();
     assert_no_leftovers(&run);
 }
 
@@ -138,9 +144,10 @@ fn actor_with_id_outside_the_spec_is_refused() {
     );
     let good = spawn(Command::new(bin("actor")).args(["--run", &run, "--actor-id", "0"]));
     let lo = wait_with_timeout(l, RUN_TIMEOUT);
-    let _ = wait_with_timeout(good, RUN_TIMEOUT);
+    let go = wait_with_timeout(good, RUN_TIMEOUT);
     assert_eq!(lo.code(), Some(0), "{}", lo.stderr);
-    proxima_protocol::remove_run_files(&run).unwrap();
+    assert_eq!(go.code(), Some(0), "{}", go.stderr);
+    assert_no_leftovers(&run);
 }
 
 /// A run spec the actor cannot follow (here: observations of another size than
@@ -206,9 +213,12 @@ fn actor_refuses_a_mismatched_run_spec() {
         "{}",
         out.stderr
     );
+    // This test process is the run's other participant (its fake learner): it leaves the
+    // run as every proxima process does, and as the last one it removes the run's files.
     drop(spec_pub);
     drop(node);
-    proxima_protocol::remove_run_files(&run).unwrap();
+    assert!(proxima_protocol::leave_run(&run).unwrap(), "the test was the last to leave");
+    assert_no_leftovers(&run);
 }
 
 /// Two runs at the same time never see each other: run A's learner has no actor of its
@@ -249,7 +259,6 @@ fn concurrent_runs_do_not_see_each_other() {
     let sa = summary(dir_a.path());
     assert_eq!(sa["env_steps"], 0, "run A received rollouts of run B: {sa}");
     assert_eq!(sa["stop_reason"], "max_seconds");
-    proxima_protocol::remove_run_files(&run_a).unwrap();
     assert_no_leftovers(&run_a);
     assert_no_leftovers(&run_b);
 }

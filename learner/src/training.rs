@@ -1,19 +1,14 @@
-//! In-process training: the actor's collector and the learner's update in one process, no
-//! shared memory. Used by `learner --in-process`, by the tutorial preset (`seed`, one
-//! episode per update) and by tests; it runs the same collection, batch and update code as
-//! the distributed run.
+//! The steps that in-process and distributed training share: starting a run (network,
+//! seeding, run directory, resume, run log), one update with its learning rate and inline
+//! evaluation, the evaluation settings, checkpoints and the checkpointed counters.
 
-use crate::batch::{build_episode_batch, build_gae_batch, Segment};
 use crate::checkpoint::{self, TrainingState};
-use crate::config::{files, parse_device, AdvantageKind, PpoConfig, SolvedCriterion};
+use crate::config::{files, parse_device, PpoConfig, SolvedCriterion};
 use crate::network::Policy;
 use crate::optim::annealed_lr;
-use crate::run_log::{RunLog, StopReason};
-use crate::summary::Summary;
+use crate::run_log::RunLog;
 use crate::update::PpoUpdater;
 use anyhow::{Context, Result};
-use proxima_actor::collect::{Collector, OwnedEpisode};
-use proxima_actor::{actor_seed, OwnedRollout};
 use std::path::Path;
 
 /// Seed of the `k`-th evaluation's first episode: far from every training seed, fresh each time.
@@ -35,6 +30,8 @@ pub struct RunStart {
     pub device: tch::Device,
     /// The policy version of the checkpoint a resumed run continues from.
     pub resumed_version: Option<u64>,
+    /// The environment's description (spaces, reward range, time limit).
+    pub env_spec: proxima_envs::EnvSpec,
 }
 
 /// Builds the network for `cfg`'s environment (seeded), prepares `run_dir` (its
@@ -98,111 +95,8 @@ pub fn start_run(
         num_actions,
         device,
         resumed_version: resumed.map(|l| l.state.policy_version),
+        env_spec: env.spec().clone(),
     })
-}
-
-/// Trains until solved, a budget is spent or `stop()` says so (checked once per update). With `run_dir`, writes
-/// `metrics.csv`, `config.toml`, checkpoints and `summary.json` there.
-pub fn train_in_process(
-    cfg: &PpoConfig,
-    run_dir: Option<&Path>,
-    stop: &dyn Fn() -> bool,
-    quiet: bool,
-    resume: bool,
-) -> Result<Summary> {
-    cfg.validate().map_err(anyhow::Error::msg)?;
-    let RunStart {
-        mut updater,
-        mut log,
-        obs_dim,
-        num_actions,
-        ..
-    } = start_run(cfg, run_dir, resume, quiet)?;
-    let act_with_dropout = cfg.dropout > 0.0;
-    let reason = match cfg.advantage {
-        AdvantageKind::Gae => {
-            let (t, e) = (cfg.rollout_steps as usize, cfg.num_envs as usize);
-            let mut collector = Collector::new(
-                &cfg.env_id,
-                e,
-                num_actions,
-                actor_seed(cfg.seed, 0),
-                act_with_dropout,
-            )?;
-            let mut rollouts: Vec<OwnedRollout> = (0..cfg.segments_per_batch())
-                .map(|_| OwnedRollout::new(t as u32, e as u32, obs_dim as u32))
-                .collect::<Result<_, _>>()?;
-            loop {
-                if stop() {
-                    break StopReason::Interrupted;
-                }
-                for r in rollouts.iter_mut() {
-                    collector.collect(&updater.policy, t, &mut r.sections_mut())?;
-                    log.env_steps += (t * e) as u64;
-                    log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
-                }
-                let segments: Vec<Segment<'_>> = rollouts
-                    .iter()
-                    .map(|r| Segment::from_sections(r.layout(), &r.sections()))
-                    .collect();
-                let batch = build_gae_batch(&updater.policy, &segments, cfg)?;
-                let metrics =
-                    train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()), true)?;
-                log.add_update(metrics, 0.0, 0, 0)?;
-                if let Some(r) = log.stop_reason() {
-                    break r;
-                }
-                maybe_checkpoint(cfg, run_dir, &updater, &log)?;
-            }
-        }
-        AdvantageKind::EpisodeReturns => {
-            let mut collector = Collector::new(
-                &cfg.env_id,
-                1,
-                num_actions,
-                actor_seed(cfg.seed, 0),
-                act_with_dropout,
-            )?;
-            let mut episode = OwnedEpisode::default();
-            loop {
-                if stop() {
-                    break StopReason::Interrupted;
-                }
-                collector.collect_episode(&updater.policy, &mut episode)?;
-                log.env_steps += episode.len() as u64;
-                log.add_episodes(collector.episodes.iter().map(|s| s.episode_return));
-                let batch = build_episode_batch(&updater.policy, &episode.segment(obs_dim), cfg)?;
-                let metrics =
-                    train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()), true)?;
-                log.add_update(metrics, 0.0, 0, 0)?;
-                if let Some(r) = log.stop_reason() {
-                    break r;
-                }
-                maybe_checkpoint(cfg, run_dir, &updater, &log)?;
-            }
-        }
-    };
-    if !quiet {
-        log.finish_bar();
-        println!("{}", log.final_line(&reason));
-    }
-    if let Some(dir) = run_dir {
-        checkpoint::save(
-            dir,
-            &cfg.env_id,
-            &updater.policy,
-            &updater.adam,
-            &training_state(cfg, &updater, &log),
-        )?;
-    }
-    let summary = Summary::from_log(&log, &reason);
-    if let Some(dir) = run_dir {
-        summary.write(dir)?;
-        if let Err(e) = crate::plots::write_plots(dir, cfg.reward_threshold) {
-            eprintln!("learner: could not write the plots: {e}");
-        }
-    }
-    Ok(summary)
 }
 
 /// One update on `batch` and what follows it in every way of training: the learning rate
@@ -240,7 +134,7 @@ pub fn train_on_batch(
             confirm_episodes(cfg),
         )
         .map_err(anyhow::Error::msg)?;
-        log.add_eval(eval);
+        log.add_eval(log.updates + 1, eval)?;
     }
     Ok(metrics)
 }
@@ -295,29 +189,8 @@ pub fn training_state(cfg: &PpoConfig, updater: &PpoUpdater, log: &RunLog) -> Tr
         test_returns: log.test_returns.clone(),
         policy_losses: log.policy_losses.clone(),
         value_losses: log.value_losses.clone(),
+        counters: log.counters.clone(),
         config: cfg.clone(),
     }
 }
 
-/// A whole episode as the learner's [`Segment`] (one environment, no bootstrap row).
-trait EpisodeSegment {
-    fn segment(&self, obs_dim: usize) -> Segment<'_>;
-}
-
-impl EpisodeSegment for OwnedEpisode {
-    fn segment(&self, obs_dim: usize) -> Segment<'_> {
-        Segment {
-            num_steps: self.len(),
-            num_envs: 1,
-            obs_dim,
-            observations: &self.observations,
-            actions: &self.actions,
-            behavior_log_probs: &self.behavior_log_probs,
-            behavior_values: &self.behavior_values,
-            rewards: &self.rewards,
-            terminated: &self.terminated,
-            truncated: &self.truncated,
-            final_observations: &[],
-        }
-    }
-}
