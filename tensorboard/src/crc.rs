@@ -41,6 +41,7 @@ mod tests {
     #[test]
     fn mask_matches_the_formula_and_tensorboard() {
         let crc = 0xE306_9283u32;
+        #[allow(clippy::manual_rotate)] // the formula as TFRecord's documentation gives it
         let by_formula = ((crc >> 15) | (crc << 17)).wrapping_add(0xa282_ead8);
         assert_eq!(mask(crc), by_formula);
         // Worked by hand: crc >> 15 = 0x0001C60D, crc << 17 = 0x25060000 (mod 2^32),

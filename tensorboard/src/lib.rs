@@ -1,15 +1,22 @@
 //! TensorBoard event files in plain Rust (no libtorch, no TensorFlow, no protoc): write
-//! scalar curves that TensorBoard, `tbparse` and the other readers of `events.out.tfevents.*`
-//! files show, and read them back (checked) to resume a run without writing a step twice.
+//! scalar curves that TensorBoard shows, and read them back (checked) to resume a run
+//! without writing a step twice.
 //!
 //! ```no_run
-//! use proxima_tensorboard::{unix_time_now, EventWriter};
+//! use proxima_tensorboard::{truncate_after, unix_time_now, EventWriter};
 //! # fn main() -> Result<(), proxima_tensorboard::TbError> {
 //! let dir = std::path::Path::new("runs/demo/tensorboard");
-//! // A fresh run: `create`. A resumed one: `resume`, which skips the steps already in `dir`.
-//! let mut tb = EventWriter::resume(dir)?;
+//! # let resuming = false; let checkpoint_env_steps = 0i64;
+//! let mut tb = if resuming {
+//!     // Optional: forget what came after the checkpoint, as metrics.csv does.
+//!     truncate_after(dir, checkpoint_env_steps)?;
+//!     EventWriter::resume(dir)? // skips every step already in `dir`
+//! } else {
+//!     EventWriter::create(dir)? // (a fresh run in a used folder: empty it first)
+//! };
+//! // One row per update, x = environment steps.
 //! tb.add_scalars(2048, unix_time_now(), &[("train/return", 21.5), ("loss/value", 0.25)])?;
-//! tb.flush()?;
+//! tb.close()?;
 //! # Ok(()) }
 //! ```
 //!
@@ -22,8 +29,9 @@
 //! - [`proto`]: the protobuf messages written, as `prost` structs with TensorBoard's field
 //!   numbers (`Event`, `Summary`, `Summary.Value`, `SourceMetadata`).
 //! - [`writer`]: [`EventWriter`], one new events file per writer, buffered; file naming.
-//! - [`reader`]: [`read_events`] / [`read_event_file`] (scalars back, both CRCs checked) and
-//!   [`last_step`], the resume helper.
+//! - [`reader`]: [`read_events`] / [`read_event_file`] (scalars back, both CRCs checked),
+//!   and the resume helpers: [`last_step`] (what a resumed writer skips) and
+//!   [`truncate_after`] (roll a folder back to a checkpoint's step instead).
 //! - [`error`]: [`TbError`], the I/O failures, each naming its file.
 //!
 //! # Format
@@ -42,7 +50,9 @@ pub mod record;
 pub mod writer;
 
 pub use error::TbError;
-pub use reader::{event_files, last_step, read_event_file, read_events, EventFile, ScalarEvent};
+pub use reader::{
+    event_files, last_step, read_event_file, read_events, truncate_after, EventFile, ScalarEvent,
+};
 pub use record::ReadProblem;
 pub use writer::{unix_time_now, EventWriter, FILE_VERSION};
 

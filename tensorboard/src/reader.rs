@@ -1,5 +1,6 @@
 //! Reading events files back: the scalars of a file or of a whole log folder, both CRCs of
-//! every record checked, and [`last_step`] for a resumed run.
+//! every record checked; and the two ways of resuming: [`last_step`] (the steps a resumed
+//! writer skips) or [`truncate_after`] (roll the folder back to a checkpoint's step first).
 //!
 //! Like TensorBoard, a truncated last record (a crash mid-write) is not an error: the
 //! records before it are returned and the reason is in [`EventFile::problems`].
@@ -144,6 +145,62 @@ pub fn read_events(dir: &Path) -> Result<Vec<EventFile>, TbError> {
 /// [`EventWriter::resume`](crate::EventWriter::resume).
 pub fn last_step(dir: &Path) -> Result<Option<i64>, TbError> {
     Ok(read_events(dir)?.iter().filter_map(|f| f.last_step).max())
+}
+
+/// Rolls `dir` back to `step`: cuts each events file just before its first event with a
+/// summary at a step after `step` (and before a truncated last record, the trace of a crash),
+/// so that the folder ends where a checkpoint at `step` ends, as `metrics.csv` is cut back on
+/// resume. Files are only shortened, at record boundaries, never rewritten; a file's first
+/// record (`file_version`) has no summary and always stays. Assumes each file was written in
+/// step order, as a training run writes it (a lower step after a higher one in the same file
+/// goes too). Returns how many scalars were removed.
+///
+/// A TensorBoard already showing the folder keeps what it loaded until it is restarted.
+pub fn truncate_after(dir: &Path, step: i64) -> Result<usize, TbError> {
+    let mut removed = 0;
+    for path in event_files(dir)? {
+        let bytes = std::fs::read(&path).map_err(|source| TbError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        let (records, problems) = split_records(&bytes);
+        let mut cut = problems.iter().find_map(|p| match p {
+            ReadProblem::Truncated { offset, .. } => Some(*offset),
+            _ => None,
+        });
+        let mut later = 0;
+        for record in &records {
+            let Ok(event) = Event::decode(record.data) else {
+                continue;
+            };
+            let Some(summary) = event.summary else {
+                continue;
+            };
+            if cut.is_none_or(|c| record.offset < c) && event.step > step {
+                cut = Some(record.offset);
+            }
+            if cut.is_some_and(|c| record.offset >= c) {
+                later += summary
+                    .value
+                    .iter()
+                    .filter(|v| v.simple_value.is_some())
+                    .count();
+            }
+        }
+        let Some(cut) = cut else {
+            continue;
+        };
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .and_then(|f| f.set_len(cut).and_then(|()| f.sync_all()))
+            .map_err(|source| TbError::Write {
+                path: path.clone(),
+                source,
+            })?;
+        removed += later;
+    }
+    Ok(removed)
 }
 
 #[cfg(test)]
@@ -316,6 +373,47 @@ mod tests {
         std::fs::write(dir.path().join("notes.txt"), b"not an events file").unwrap();
         assert_eq!(event_files(dir.path()).unwrap().len(), 3);
         assert_eq!(last_step(dir.path()).unwrap(), Some(40));
+    }
+
+    #[test]
+    fn truncate_after_rolls_a_folder_back_to_a_step() {
+        let dir = TestDir::new("truncate_after");
+        let mut w = EventWriter::create(dir.path()).unwrap();
+        for step in 1..=5 {
+            w.add_scalars(step, 1.0, &[("a", 1.0), ("b", 2.0)]).unwrap();
+        }
+        drop(w);
+        let mut w = EventWriter::create(dir.path()).unwrap();
+        for step in 6..=8 {
+            w.add_scalar("a", step, 1.0, 1.0).unwrap();
+        }
+        let second = w.path().to_path_buf();
+        w.close().unwrap();
+        // The second file also ends in a torn record.
+        let mut bytes = std::fs::read(&second).unwrap();
+        bytes.extend_from_slice(&[1, 2, 3]);
+        std::fs::write(&second, &bytes).unwrap();
+
+        assert_eq!(
+            truncate_after(dir.path(), 8).unwrap(),
+            0,
+            "only the torn tail goes"
+        );
+        assert!(read_event_file(&second).unwrap().problems.is_empty());
+        assert_eq!(truncate_after(dir.path(), 3).unwrap(), 2 * 2 + 3);
+        assert_eq!(last_step(dir.path()).unwrap(), Some(3));
+        let files = read_events(dir.path()).unwrap();
+        assert_eq!(
+            files.len(),
+            2,
+            "a file rolled back entirely keeps its header"
+        );
+        assert_eq!(files[0].scalars.len(), 6);
+        assert!(files[1].scalars.is_empty() && files[1].problems.is_empty());
+        assert_eq!(files[1].file_version.as_deref(), Some("brain.Event:2"));
+        assert_eq!(truncate_after(dir.path(), -1).unwrap(), 6);
+        assert_eq!(last_step(dir.path()).unwrap(), None);
+        assert_eq!(truncate_after(&dir.path().join("missing"), 0).unwrap(), 0);
     }
 
     #[test]

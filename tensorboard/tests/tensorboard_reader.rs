@@ -2,14 +2,16 @@
 //! folder with `tensorboard.backend.event_processing.event_accumulator.EventAccumulator`
 //! (what `tensorboard --logdir` uses) and prints the scalars it finds; they must be exactly
 //! those written (tags, steps, float32 values and float64 wall times, bit for bit), for a
-//! folder of one file, a resumed run (two files, no step twice), and a run that crashed in
-//! the middle of a record and was resumed.
+//! folder of one file, a resumed run (two files, no step twice), a run that crashed in the
+//! middle of a record and was resumed, and a run rolled back to a checkpoint and resumed.
 //!
 //! The Python is `$PROXIMA_PYTHON`, else `<repo>/.venv/bin/python` (made by
 //! `scripts/pytorch-env`, which installs `tensorboard`). Without either the test fails and
 //! says how to make one.
 
-use proxima_tensorboard::{last_step, read_events, EventWriter, ReadProblem, ScalarEvent};
+use proxima_tensorboard::{
+    last_step, read_events, truncate_after, EventWriter, ReadProblem, ScalarEvent,
+};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -258,9 +260,44 @@ fn tensorboard_reads_back_exactly_what_was_written() {
         }
     }
 
-    let dirs = [single.0.as_path(), resumed.0.as_path(), crashed.0.as_path()];
+    // 4. A run rolled back to its checkpoint at step 3 (truncate_after) and resumed: the
+    // new values of 4..=6 replace the old ones.
+    let rolled_back = TestDir::new("rolled_back");
+    let mut expected_rolled_back = Vec::new();
+    {
+        let mut w = EventWriter::create(&rolled_back.0).unwrap();
+        for step in 1..=6i64 {
+            let (wall, v) = (1.7e9 + step as f64, step as f32);
+            w.add_scalars(step, wall, &[("y", v)]).unwrap();
+            if step <= 3 {
+                expected_rolled_back.push(("y", step, wall, v));
+            }
+        }
+    }
+    assert_eq!(truncate_after(&rolled_back.0, 3).unwrap(), 3);
+    {
+        let mut w = EventWriter::resume(&rolled_back.0).unwrap();
+        assert_eq!(w.skip_through(), Some(3));
+        for step in 4..=6i64 {
+            let (wall, v) = (1.8e9 + step as f64, step as f32 * -7.0);
+            assert!(w.add_scalars(step, wall, &[("y", v)]).unwrap());
+            expected_rolled_back.push(("y", step, wall, v));
+        }
+    }
+
+    let dirs = [
+        single.0.as_path(),
+        resumed.0.as_path(),
+        crashed.0.as_path(),
+        rolled_back.0.as_path(),
+    ];
     let (seen, versions) = read_with_tensorboard(&dirs);
-    let expected = [expected_single, expected_resumed, expected_crashed];
+    let expected = [
+        expected_single,
+        expected_resumed,
+        expected_crashed,
+        expected_rolled_back,
+    ];
     for ((dir, seen), (expected, version)) in
         dirs.iter().zip(seen).zip(expected.iter().zip(versions))
     {
