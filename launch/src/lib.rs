@@ -197,6 +197,22 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     }
     let learner_bin = sibling_binary("learner")?;
     let actor_bin = sibling_binary("actor")?;
+    if cfg.device != "cpu" {
+        // Only libtorch can tell whether a GPU device works; ask the learner binary before
+        // anything is started, so a device that cannot work is a bad argument, not a crash
+        // restarted over and over.
+        let check = Command::new(&learner_bin)
+            .args(["--run", "device-check", "--check-device", "--device", &cfg.device])
+            .stdout(std::process::Stdio::null())
+            .output()
+            .with_context(|| format!("cannot run {}", learner_bin.display()))?;
+        if !check.status.success() {
+            let why = String::from_utf8_lossy(&check.stderr);
+            let why = why.trim().trim_start_matches("learner: error: ");
+            eprintln!("launch: error: {why}");
+            return Ok(exit_code::USAGE);
+        }
+    }
 
     shutdown::install();
     proxima_protocol::claim_run(&run).with_context(|| format!("cannot start run '{run}'"))?;

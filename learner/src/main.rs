@@ -38,6 +38,9 @@ struct Args {
     /// Print only the final lines
     #[arg(long)]
     quiet: bool,
+    /// Only check that the configured --device can be used here, then exit (0 usable, 2 not)
+    #[arg(long)]
+    check_device: bool,
     #[command(flatten)]
     hyperparameters: PpoOverrides,
 }
@@ -81,6 +84,15 @@ fn main() {
         );
         proxima_learner::exit_now(2);
     }
+    if args.check_device {
+        let usable = proxima_learner::config::parse_device(&cfg.device)
+            .and_then(proxima_learner::network::usable_device);
+        if let Err(e) = usable {
+            eprintln!("learner: error: {e}");
+            proxima_learner::exit_now(2);
+        }
+        proxima_learner::exit_now(0);
+    }
     tch::set_num_threads(args.torch_threads.max(1));
     proxima_protocol::shutdown::install();
     let in_process =
@@ -116,6 +128,10 @@ fn main() {
             StopReason::Failed(_) => 1,
             _ => 3,
         },
+        Err(e) if e.downcast_ref::<proxima_learner::training::BadDevice>().is_some() => {
+            eprintln!("learner: error: {e}");
+            2
+        }
         Err(e) => {
             eprintln!("learner: error: {e:#}");
             1

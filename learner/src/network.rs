@@ -241,6 +241,27 @@ fn init_param(
 }
 
 /// The libtorch device of a configured [`DeviceSpec`](crate::config::DeviceSpec).
+/// Checks that `spec` can be used here: for a CUDA device, that this libtorch was built
+/// with CUDA and that the GPU is visible. The error is one line saying which and what to do.
+pub fn usable_device(spec: crate::config::DeviceSpec) -> Result<Device, String> {
+    let crate::config::DeviceSpec::Cuda(i) = spec else {
+        return Ok(Device::Cpu);
+    };
+    if !tch::utils::has_cuda() {
+        return Err(format!(
+            "device cuda:{i} cannot be used: this libtorch is the CPU-only build (what ./run installs by default); \
+             install the CUDA build with `PROXIMA_TORCH=cuda ./run setup`, or use --device cpu"
+        ));
+    }
+    let count = tch::Cuda::device_count();
+    if (i as i64) >= count {
+        return Err(format!(
+            "device cuda:{i} cannot be used: {count} CUDA GPU(s) visible (check nvidia-smi and CUDA_VISIBLE_DEVICES), or use --device cpu"
+        ));
+    }
+    Ok(Device::Cuda(i))
+}
+
 pub fn torch_device(spec: crate::config::DeviceSpec) -> Device {
     match spec {
         crate::config::DeviceSpec::Cpu => Device::Cpu,

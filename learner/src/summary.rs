@@ -17,6 +17,8 @@ pub struct Summary {
     /// Updates the learner ran in all; more than `updates` when training went on while the
     /// evaluation that judged the policy solved ran in the background.
     pub updates_run: u64,
+    /// Environment steps trained on in all (more than `env_steps` in the same case).
+    pub env_steps_run: u64,
     pub episodes: u64,
     /// Seconds from the learner's start to the end of the run.
     pub wall_seconds: f64,
@@ -49,6 +51,7 @@ impl Summary {
             env_steps: log.solved_at.map_or(log.env_steps, |s| s.1),
             updates: log.solved_at.map_or(log.updates, |s| s.0),
             updates_run: log.updates,
+            env_steps_run: log.env_steps,
             episodes: log.episodes,
             wall_seconds: log.wall_seconds(),
             // A mean of no episodes is no mean.

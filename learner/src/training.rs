@@ -19,6 +19,11 @@ pub fn eval_seed(run_seed: u64, k: u64) -> u64 {
         .wrapping_add(k * 10_000)
 }
 
+/// A device that cannot work here (a bad argument: the learner exits 2 and is not restarted).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadDevice(pub String);
+
 /// What a training run starts from, in-process or as the learner process.
 pub struct RunStart {
     /// The network (resumed from the checkpoint when asked) and its optimizer.
@@ -43,8 +48,8 @@ pub fn start_run(
     resume: bool,
     quiet: bool,
 ) -> Result<RunStart> {
-    let device =
-        crate::network::torch_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?);
+    let device = crate::network::usable_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?)
+        .map_err(|e| anyhow::Error::new(BadDevice(e)))?;
     let env = proxima_envs::make(&cfg.env_id)?;
     let obs_dim = env.spec().observation_space.dim();
     let num_actions = match env.spec().action_space {

@@ -57,3 +57,18 @@ fn in_process_run_writes_its_outputs() {
     assert_eq!(back, cfg);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// An unreachable threshold: every evaluation stops before an episode finishes, and the
+/// summary says there is no mean rather than reporting the maximum return.
+#[test]
+fn a_mean_of_no_episodes_is_null() {
+    tch::set_num_threads(1);
+    let mut cfg = PpoConfig::preset(Preset::Fast);
+    cfg.reward_threshold = 1000.0;
+    cfg.max_updates = 2;
+    let s = train_in_process(&cfg, None, &|| false, true, false).unwrap();
+    assert_eq!(s.stop_reason, StopReason::MaxUpdates, "{s:?}");
+    assert_eq!(s.eval_episodes, 0, "{s:?}");
+    assert_eq!(s.eval_mean_return, None, "{s:?}");
+    assert!(!s.eval_complete);
+}

@@ -341,6 +341,13 @@ fn bad_arguments_and_configuration_fail_before_anything_is_created() {
             "--learning-rate",
         ),
     ];
+    // A GPU device with the CPU-only libtorch that CI installs: a bad argument, found before
+    // anything starts (with a CUDA build and a GPU, the device is fine).
+    let mut cases = cases;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    if root.join(".libtorch/.installed-cpu").exists() {
+        cases.push((vec!["--device".into(), "cuda".into()], "CPU-only build"));
+    }
     for (i, (args, needle)) in cases.iter().enumerate() {
         let run_dir = tmp.path().join(format!("run{i}"));
         let out = run(
@@ -449,12 +456,17 @@ fn another_user_can_neither_read_the_weights_nor_inject_rollouts() {
     assert_no_leftovers(&run);
 }
 
+/// Kinds of malformed rollouts the flood below sends, in turn.
+const KINDS: u64 = 15;
+
 /// Fault: a process opens the run's rollout service and publishes thousands of malformed
 /// rollouts while the run trains: NaN and infinite values, out-of-range and fractional
 /// actions, unknown actor ids, future policy versions, a wrong protocol version, random
-/// header bytes, and rollouts of the wrong shape and length.
-/// Promise: the learner never panics and never trains on them, counts each rejection,
-/// and the run still solves.
+/// header bytes, rollouts of the wrong shape and length, finite but absurd values
+/// (log-probs of -1000 and -3e38, a reward of 1e38, an observation of 1e30, an episode
+/// return of 1.2e37) and stale rollouts.
+/// Promise: the learner never panics, never restarts and never trains on them, counts
+/// each rejection, counts no step of them, and the run still solves.
 #[test]
 fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
     let dir = TempDir::new("garbage");
@@ -499,7 +511,7 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
         }
         for _ in 0..20 {
             // Every kind in turn, so each reaches the learner whatever it drains.
-            let kind = sent % 9;
+            let kind = sent % KINDS;
             let p = &mut pubs[(kind == 8) as usize];
             let mut loan = p.loan_full().unwrap();
             {
@@ -518,10 +530,24 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
                     2 => s.actions[rnd() as usize % s.actions.len()] = 7.0,
                     3 => s.actions[0] = 0.5,
                     4 => s.terminated[3] = 0.3,
+                    // Finite but absurd: structurally valid, impossible for the policy
+                    // that acted or for CartPole.
+                    9 => s.behavior_log_probs[rnd() as usize % s.behavior_log_probs.len()] = -1000.0,
+                    10 => s.behavior_log_probs[0] = -3e38,
+                    11 => s.rewards[rnd() as usize % s.rewards.len()] = 1e38,
+                    12 => s.observations[rnd() as usize % s.observations.len()] = 1e30,
+                    13 => {
+                        s.terminated[0] = 1.0;
+                        s.final_observations[..4].fill(0.01);
+                    }
                     _ => {}
                 }
             }
-            let _ = loan.set_episodes(std::iter::empty());
+            let _ = if kind == 13 {
+                loan.set_episodes([(1.2e37f32, 5.0f32)].into_iter())
+            } else {
+                loan.set_episodes(std::iter::empty())
+            };
             let h = loan.header_mut();
             h.seq = sent;
             h.actor_id = if kind == 5 {
@@ -556,8 +582,27 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
     let out = wait_with_timeout(child.take().unwrap(), RUN_TIMEOUT);
     assert_eq!(out.code(), Some(0), "{}\n{}", out.stdout, out.stderr);
     assert!(!out.stderr.contains("panicked"), "{}", out.stderr);
+    assert!(
+        !out.stderr.contains("restarting it"),
+        "the learner had to be restarted:\n{}",
+        out.stderr
+    );
     let s = summary(dir.path());
     assert_eq!(s["solved"], true);
+    assert_eq!(s["learner_restarts"], 0, "{s}");
+    // Only rollouts that were trained on count: every update's batch is the same number of
+    // steps, so the step count is exactly updates times that (stale and rejected ones add
+    // nothing).
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    let first_row_steps: u64 = csv.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    assert_eq!(
+        s["updates_run"].as_u64().unwrap() * first_row_steps,
+        s["env_steps_run"].as_u64().unwrap(),
+        "{s}"
+    );
+    assert!(s["stale_rollouts"].as_u64().unwrap() > 0, "no stale rollout was counted: {s}");
+    // The final policy scores as a solved one on fresh episodes (nothing absurd trained in).
+    assert!(s["eval_mean_return"].as_f64().unwrap() >= 475.0, "{s}");
     let rejected = s["rejected_rollouts"].as_u64().unwrap();
     assert!(sent >= 1000, "only {sent} malformed rollouts were sent");
     assert!(
@@ -579,6 +624,10 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
         "future_policy_version",
         "wrong_protocol_version",
         "wrong_shape",
+        "behavior_mismatch",
+        "reward_out_of_range",
+        "observation_out_of_range",
+        "episode_return_out_of_range",
     ] {
         assert!(
             counts.contains(reason),

@@ -63,6 +63,76 @@ fn run_cmd(cmd: &mut Command) -> Output {
     run(cmd, RUN_TIMEOUT)
 }
 
+/// The default asynchronous `launch --actors 2`: the background evaluation that judged the
+/// run solved is recorded in metrics.csv against the update it judged, earlier evaluations
+/// (partial ones included) have numbers there and in the progress lines, and
+/// `test_returns.png` draws them.
+#[test]
+fn asynchronous_launch_records_the_evaluation_that_solved_it() {
+    let dir = TempDir::new("async");
+    let run = unique_run("async");
+    let out = run_cmd(
+        Command::new(bin("launch"))
+            .args(["--actors", "2", "--seed", "4242", "--run", &run])
+            .arg("--run-dir")
+            .arg(dir.path()),
+    );
+    assert_eq!(out.code(), Some(0), "{}\n{}", out.stdout, out.stderr);
+    let s = summary(dir.path());
+    assert_eq!(s["solved"], true, "{s}");
+    let solved_update = s["updates"].as_u64().unwrap();
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (update, test, episodes, complete) = (
+        col("update"),
+        col("test_return"),
+        col("test_episodes"),
+        col("test_complete"),
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let solving = rows
+        .iter()
+        .find(|r| r[update].parse::<u64>().unwrap() == solved_update)
+        .unwrap_or_else(|| panic!("no row for update {solved_update}:\n{csv}"));
+    let solving_return: f64 = solving[test].parse().unwrap();
+    assert!(solving_return >= 475.0, "solving row: {solving:?}");
+    assert_eq!(solving[episodes], "100", "{solving:?}");
+    assert_eq!(solving[complete], "1", "{solving:?}");
+    let evaluated = rows
+        .iter()
+        .filter(|r| r[test].parse::<f64>().unwrap().is_finite())
+        .count();
+    assert!(evaluated >= 2, "only {evaluated} evaluated rows:\n{csv}");
+    // Progress lines carry the evaluations' numbers, not a placeholder.
+    assert!(
+        out.stdout.lines().any(|l| l.contains("Mean Test Rewards:")
+            && !l.contains("Mean Test Rewards:     -")
+            && !l.contains("Mean Test Rewards: <")),
+        "{}",
+        out.stdout
+    );
+    // The test-return plot draws the solving evaluation: a filled marker in its green.
+    let green = count_pixels(&dir.path().join("test_returns.png"), [44, 160, 44]);
+    assert!(green > 20, "test_returns.png has {green} green pixels");
+    assert_no_leftovers(&run);
+}
+
+/// Pixels of exactly `rgb` in a PNG file.
+fn count_pixels(path: &std::path::Path, rgb: [u8; 3]) -> usize {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    buf[..info.buffer_size()]
+        .chunks(info.color_type.samples())
+        .filter(|px| px[..3] == rgb)
+        .count()
+}
+
 /// The README's recipe by hand, learner first: the learner and two actors find each other
 /// through the run name, the run solves, all exit 0, and the last of them to exit removes
 /// every file of the run (nobody else cleans up here: no `launch`, no test clean-up).
@@ -259,6 +329,13 @@ fn concurrent_runs_do_not_see_each_other() {
     let sa = summary(dir_a.path());
     assert_eq!(sa["env_steps"], 0, "run A received rollouts of run B: {sa}");
     assert_eq!(sa["stop_reason"], "max_seconds");
+    // No evaluation ran: no mean, and no plot error for a run with nothing to plot.
+    assert!(sa["eval_mean_return"].is_null(), "{sa}");
+    assert!(
+        !ao.stderr.contains("could not write the plots"),
+        "{}",
+        ao.stderr
+    );
     assert_no_leftovers(&run_a);
     assert_no_leftovers(&run_b);
 }
