@@ -651,7 +651,7 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
     );
     // The flooding test process is one of the run's processes: it leaves the run as every
     // proxima process does, and whoever leaves last removes the run's files.
-    drop(pubs);
+    drop((pubs, spec_sub));
     drop(node);
     proxima_protocol::leave_run(&run).unwrap();
     assert_no_leftovers(&run);
