@@ -276,7 +276,7 @@ impl Env for CartPole {
         };
         Ok(StepResult {
             obs: &self.obs,
-            reward,
+            reward: reward as f64,
             terminated,
             truncated,
         })

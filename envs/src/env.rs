@@ -1,7 +1,11 @@
 //! The [`Env`] trait every environment implements, its step result and errors, and the
 //! registry ([`make`], [`KNOWN_ENVS`]).
 
+use crate::acrobot::Acrobot;
 use crate::cartpole::CartPole;
+use crate::mountain_car::MountainCar;
+use crate::mountain_car_continuous::MountainCarContinuous;
+use crate::pendulum::Pendulum;
 use crate::space::Space;
 
 /// Static description of an environment (Gymnasium's `EnvSpec` plus its spaces).
@@ -45,7 +49,10 @@ pub enum EnvError {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepResult<'a> {
     pub obs: &'a [f32],
-    pub reward: f32,
+    /// float64, as Gymnasium's rewards are: Pendulum's and MountainCarContinuous's are
+    /// arbitrary float64 values that a float32 could not hold exactly (CartPole's, Acrobot's
+    /// and MountainCar's are small integers, exact either way).
+    pub reward: f64,
     /// The episode reached a terminal state of the MDP.
     pub terminated: bool,
     /// The episode was cut by the time limit (may be true together with `terminated`).
@@ -64,12 +71,22 @@ pub trait Env: Send {
 }
 
 /// Ids [`make`] and `VecEnv::new` accept.
-pub const KNOWN_ENVS: &[&str] = &[CartPole::ID];
+pub const KNOWN_ENVS: &[&str] = &[
+    CartPole::ID,
+    Acrobot::ID,
+    MountainCar::ID,
+    MountainCarContinuous::ID,
+    Pendulum::ID,
+];
 
 /// Creates the environment with Gymnasium id `id` (not yet reset: call `reset` first).
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     match id {
         CartPole::ID => Ok(Box::new(CartPole::new())),
+        Acrobot::ID => Ok(Box::new(Acrobot::new())),
+        MountainCar::ID => Ok(Box::new(MountainCar::new())),
+        MountainCarContinuous::ID => Ok(Box::new(MountainCarContinuous::new())),
+        Pendulum::ID => Ok(Box::new(Pendulum::new())),
         _ => Err(EnvError::UnknownEnv { id: id.to_owned() }),
     }
 }
@@ -87,7 +104,8 @@ mod tests {
         assert_eq!(err, EnvError::UnknownEnv { id: "Nope".into() });
         assert_eq!(
             err.to_string(),
-            "unknown environment id \"Nope\"; known ids: CartPole-v1"
+            "unknown environment id \"Nope\"; known ids: CartPole-v1, Acrobot-v1, MountainCar-v0, \
+             MountainCarContinuous-v0, Pendulum-v1"
         );
     }
 }

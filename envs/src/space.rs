@@ -87,6 +87,35 @@ impl fmt::Display for Action<'_> {
     }
 }
 
+/// One component of a Box action typed the way Gymnasium's `step` received it. Gymnasium does
+/// not cast actions, and numpy 2 computes in the precision of what it is given (NEP 50: a
+/// numpy float32 combined with a Python float stays float32, with a numpy float64 it becomes
+/// float64), so the same value can step to states that differ in the last bit. The
+/// continuous environments' `step_unbounded` takes one of these; [`Action::Continuous`]'s
+/// `f32` values (and `VecEnv::step_continuous`'s) mean [`ActionScalar::F32`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ActionScalar {
+    /// An element of a float32 array: the Box's own dtype, what `action_space.sample()` and
+    /// float32 policies give.
+    F32(f32),
+    /// An element of a float64 array (numpy's default dtype).
+    F64(f64),
+    /// A Python float, e.g. an action given as a list `[0.3]` (how the committed golden
+    /// episodes in `envs/golden/` were recorded).
+    PyFloat(f64),
+}
+
+impl ActionScalar {
+    /// The value as a float64 (exact).
+    #[inline]
+    pub fn value(self) -> f64 {
+        match self {
+            ActionScalar::F32(v) => v as f64,
+            ActionScalar::F64(v) | ActionScalar::PyFloat(v) => v,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
