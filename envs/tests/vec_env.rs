@@ -216,3 +216,284 @@ fn episode_stats_lengths_and_returns() {
     }
     assert!(n > 100);
 }
+
+/// The other environments through VecEnv: equal to E single envs stepped alike (actions,
+/// observations, final observations, f32 and f64 rewards, flags, finished episodes with
+/// exact float64 returns, automatic resets from the continued generator).
+mod other_envs {
+    use proxima_envs::{
+        Acrobot, ActionScalar, EnvRef, EpisodeStats, MountainCar, MountainCarContinuous, Pendulum,
+        VecEnv,
+    };
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        /// Uniform in [-1, 1).
+        fn unit(&mut self) -> f32 {
+            (self.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        }
+    }
+
+    /// A single env as the test drives it.
+    trait Single {
+        const ID: &'static str;
+        fn fresh() -> Self;
+        fn reset(&mut self, seed: Option<u64>) -> Vec<f32>;
+        /// `(obs, reward, terminated, truncated)` for env action `a` (row of the VecEnv's
+        /// action buffer).
+        fn step(&mut self, a: f32) -> (Vec<f32>, f64, bool, bool);
+        fn state(&self) -> Vec<f64>;
+        fn elapsed(&self) -> u32;
+        /// A heuristic action from the observation (reaches terminations / time limits),
+        /// mixed with noise by the test.
+        fn policy(obs: &[f32], noise: f32) -> f32;
+        fn discrete() -> bool;
+    }
+
+    macro_rules! single {
+        ($ty:ty, $discrete:expr, |$o:ident, $n:ident| $policy:expr, |$e:ident, $a:ident| $step:expr) => {
+            impl Single for $ty {
+                const ID: &'static str = <$ty>::ID;
+                fn fresh() -> Self {
+                    <$ty>::new()
+                }
+                fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+                    self.reset_array(seed).to_vec()
+                }
+                fn step(&mut self, $a: f32) -> (Vec<f32>, f64, bool, bool) {
+                    let $e = self;
+                    let (o, r, te, tr) = $step;
+                    (o.to_vec(), r, te, tr)
+                }
+                fn state(&self) -> Vec<f64> {
+                    <$ty>::state(self).to_vec()
+                }
+                fn elapsed(&self) -> u32 {
+                    self.elapsed_steps()
+                }
+                fn policy($o: &[f32], $n: f32) -> f32 {
+                    $policy
+                }
+                fn discrete() -> bool {
+                    $discrete
+                }
+            }
+        };
+    }
+
+    single!(
+        Acrobot,
+        true,
+        |o, n| if n > 0.6 {
+            1.0
+        } else if o[4] + 0.3 * o[5] + 0.2 * n > 0.0 {
+            2.0
+        } else {
+            0.0
+        },
+        |e, a| e.step_discrete(a as i64).unwrap()
+    );
+    single!(
+        MountainCar,
+        true,
+        |o, n| if n > 0.7 {
+            1.0
+        } else if o[1] >= 0.0 {
+            2.0
+        } else {
+            0.0
+        },
+        |e, a| e.step_discrete(a as i64).unwrap()
+    );
+    single!(
+        MountainCarContinuous,
+        false,
+        |o, n| (if o[1] >= 0.0 { 1.0f32 } else { -1.0 } + 0.5 * n).clamp(-1.0, 1.0),
+        |e, a| e.step_continuous(a).unwrap()
+    );
+    single!(
+        Pendulum,
+        false,
+        |o, n| (if o[2] >= 0.0 { 2.0f32 } else { -2.0 } + n).clamp(-2.0, 2.0),
+        |e, a| e.step_continuous(a).unwrap()
+    );
+
+    fn equals_singles<S: Single>(num_envs: usize, steps: usize) -> (usize, usize, usize) {
+        let seed = 77;
+        let mut v = VecEnv::new(S::ID, num_envs).unwrap();
+        assert_eq!(v.num_envs(), num_envs);
+        assert_eq!(v.spec().id, S::ID);
+        assert_eq!(v.action_dim(), 1);
+        let d = v.obs_dim();
+        assert_eq!(d, v.spec().observation_space.dim());
+        let mut singles: Vec<S> = (0..num_envs).map(|_| S::fresh()).collect();
+        let obs0 = v.reset(Some(seed)).to_vec();
+        assert_eq!(obs0.len(), num_envs * d);
+        for (i, s) in singles.iter_mut().enumerate() {
+            assert_eq!(
+                &obs0[i * d..(i + 1) * d],
+                &s.reset(Some(seed + i as u64))[..]
+            );
+        }
+        let mut rng = Rng(0x5eed_1234_abcd_0001);
+        let mut returns = vec![0.0f64; num_envs];
+        let (mut terminations, mut truncations, mut episodes) = (0, 0, 0);
+        let mut fa = vec![0f32; num_envs];
+        let mut ia = vec![0i64; num_envs];
+        for step in 0..steps {
+            for i in 0..num_envs {
+                fa[i] = S::policy(&v.observations()[i * d..(i + 1) * d], rng.unit());
+                ia[i] = fa[i] as i64;
+            }
+            if S::discrete() {
+                v.step_discrete(&ia).unwrap();
+            } else {
+                v.step_continuous(&fa).unwrap();
+            }
+            let mut expect_finished = vec![];
+            for (i, s) in singles.iter_mut().enumerate() {
+                let at = format!("{} step {step} env {i}", S::ID);
+                let (o, r, te, tr) = s.step(fa[i]);
+                returns[i] += r;
+                assert_eq!(v.rewards_f64()[i].to_bits(), r.to_bits(), "{at}");
+                assert_eq!(v.rewards()[i], r as f32, "{at}");
+                assert_eq!((v.terminated()[i], v.truncated()[i]), (te, tr), "{at}");
+                assert_eq!(&v.final_observations()[i * d..(i + 1) * d], &o[..], "{at}");
+                if te || tr {
+                    expect_finished.push(EpisodeStats {
+                        env_index: i,
+                        episode_return: returns[i],
+                        length: s.elapsed(),
+                    });
+                    returns[i] = 0.0;
+                    let first = s.reset(None);
+                    assert_eq!(&v.observations()[i * d..(i + 1) * d], &first[..], "{at}");
+                    terminations += te as usize;
+                    truncations += tr as usize;
+                } else {
+                    assert_eq!(&v.observations()[i * d..(i + 1) * d], &o[..], "{at}");
+                }
+                assert_eq!(v.state(i), s.state(), "{at}");
+                assert_eq!(v.elapsed_steps(i), s.elapsed(), "{at}");
+            }
+            episodes += expect_finished.len();
+            assert_eq!(v.finished_episodes(), &expect_finished[..], "step {step}");
+        }
+        (episodes, terminations, truncations)
+    }
+
+    #[test]
+    fn pendulum_equals_single_envs_and_truncates_at_200() {
+        let (episodes, term, trunc) = equals_singles::<Pendulum>(6, 1000);
+        assert_eq!((episodes, term, trunc), (30, 0, 30));
+    }
+
+    #[test]
+    fn mountain_car_continuous_equals_single_envs() {
+        let (episodes, term, _) = equals_singles::<MountainCarContinuous>(6, 1500);
+        assert!(
+            episodes >= 30 && term > 0,
+            "{episodes} episodes, {term} terminated"
+        );
+    }
+
+    #[test]
+    fn acrobot_equals_single_envs() {
+        let (episodes, term, _) = equals_singles::<Acrobot>(4, 3000);
+        assert!(
+            episodes >= 10 && term > 0,
+            "{episodes} episodes, {term} terminated"
+        );
+    }
+
+    #[test]
+    fn mountain_car_equals_single_envs() {
+        let (episodes, term, trunc) = equals_singles::<MountainCar>(4, 3000);
+        assert!(
+            episodes >= 20 && term > 0 && trunc > 0,
+            "{episodes} episodes, {term} terminated, {trunc} truncated"
+        );
+    }
+
+    #[test]
+    fn continuous_rewards_keep_float64_and_returns_sum_them() {
+        let mut v = VecEnv::new("Pendulum-v1", 2).unwrap();
+        v.reset(Some(4));
+        let mut sums = [0.0f64; 2];
+        for _ in 0..200 {
+            v.step_continuous(&[0.5, -1.25]).unwrap();
+            for i in 0..2 {
+                sums[i] += v.rewards_f64()[i];
+                // Pendulum's rewards are not float32 values: the f32 buffer rounds them.
+                assert_eq!(v.rewards()[i], v.rewards_f64()[i] as f32);
+            }
+        }
+        let ended = v.finished_episodes();
+        assert_eq!(ended.len(), 2);
+        for s in ended {
+            assert_eq!(s.length, 200);
+            assert_eq!(s.episode_return.to_bits(), sums[s.env_index].to_bits());
+        }
+        assert_eq!(v.truncated(), &[true, true]);
+    }
+
+    #[test]
+    fn set_env_state_state_and_env_ref() {
+        let mut v = VecEnv::new("MountainCarContinuous-v0", 3).unwrap();
+        v.reset(Some(0));
+        // Just left of the flag, fast: terminates on the next step with +100.
+        v.set_env_state(1, &[0.44, 0.06]);
+        assert_eq!(v.state(1), vec![0.44, 0.06]);
+        assert_eq!(&v.observations()[2..4], &[0.44f32, 0.06]);
+        assert_eq!(&v.final_observations()[2..4], &[0.44f32, 0.06]);
+        let mut expect = MountainCarContinuous::new();
+        expect.reset_to([0.44, 0.06]);
+        let (last, r, term, _) = expect.step_unbounded(ActionScalar::F32(0.5)).unwrap();
+        v.step_continuous(&[0.0, 0.5, 0.0]).unwrap();
+        assert!(term && v.terminated()[1] && r > 99.0);
+        assert_eq!(v.rewards_f64()[1], r);
+        assert_eq!(&v.final_observations()[2..4], &last[..]);
+        assert_eq!(v.elapsed_steps(1), 0, "auto-reset");
+        match v.env_ref(1) {
+            EnvRef::MountainCarContinuous(e) => {
+                assert_eq!(e.elapsed_steps(), 0);
+                assert!(!e.state_is_f32());
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(
+            v.finished_episodes(),
+            &[EpisodeStats {
+                env_index: 1,
+                episode_return: r,
+                length: 1
+            }]
+        );
+        // Acrobot's 4-component state through the CartPole-era set_state.
+        let mut a = VecEnv::new("Acrobot-v1", 1).unwrap();
+        a.reset(Some(0));
+        a.set_state(0, [0.5, -0.25, 0.0, 0.0]);
+        assert_eq!(a.state(0), vec![0.5, -0.25, 0.0, 0.0]);
+        assert!(matches!(a.env_ref(0), EnvRef::Acrobot(_)));
+    }
+
+    #[test]
+    #[should_panic(expected = "VecEnv::env returns a CartPole; this VecEnv holds Pendulum-v1")]
+    fn env_is_cartpole_only() {
+        let v = VecEnv::new("Pendulum-v1", 1).unwrap();
+        v.env(0);
+    }
+
+    #[test]
+    #[should_panic(expected = "Pendulum-v1: a state has 2 components, got 4")]
+    fn set_state_checks_the_length() {
+        let mut v = VecEnv::new("Pendulum-v1", 1).unwrap();
+        v.set_state(0, [0.0; 4]);
+    }
+}
