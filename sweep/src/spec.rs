@@ -22,7 +22,8 @@ const LONG_ABOUT: &str = "Hyperparameter search over real runs: every member of 
 The space is a grid (--grid: every combination) and/or random distributions (--random, \
 --samples draws per grid point), over any hyperparameter of launch (the names of \
 `launch --help`, with _ or -), times a list of seeds (--seeds). The same can come from a TOML \
-file (--file; flags override it). Every name and every configuration is checked by the \
+file (--file; flags override it). Every flag under Hyperparameters below sets that value for every \
+member (--seed excepted: the seeds come from --seeds). Every name and every configuration is checked by the \
 configuration code launch uses before anything starts: bad input is a one-line message and \
 exit code 2.\n\n\
 Members run --parallel at a time. A member whose launch is killed or fails is rerun once, then \

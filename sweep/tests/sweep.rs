@@ -287,13 +287,27 @@ fn launch_child(sweep_pid: u32) -> Option<u32> {
         .map(|(p, _)| p)
 }
 
-fn wait_until(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
+/// Waits until `cond` holds while the sweep `child` runs; fails with the sweep's output if
+/// it ends first or `timeout` passes.
+fn wait_until(child: &mut Child, what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
     let start = Instant::now();
     while !cond() {
-        assert!(
-            start.elapsed() < timeout,
-            "timed out after {timeout:?} waiting for {what}"
-        );
+        if child.try_wait().expect("try_wait").is_some() || start.elapsed() > timeout {
+            let _ = child.kill();
+            let mut out = String::new();
+            let mut err = String::new();
+            use std::io::Read;
+            if let Some(o) = child.stdout.as_mut() {
+                let _ = o.read_to_string(&mut out);
+            }
+            if let Some(e) = child.stderr.as_mut() {
+                let _ = e.read_to_string(&mut err);
+            }
+            panic!(
+                "waiting for {what}: the sweep ended or {timeout:?} passed ({:?})\nstdout:\n{out}\nstderr:\n{err}",
+                child.try_wait()
+            );
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -410,7 +424,7 @@ fn ctrl_c_then_restart_reruns_only_the_unfinished_members() {
     let out_s = out.to_str().unwrap();
     let mut args = GRID.to_vec();
     args.extend(["--parallel", "1", "--out", out_s]);
-    let child = sweep(&args)
+    let mut child = sweep(&args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -418,12 +432,14 @@ fn ctrl_c_then_restart_reruns_only_the_unfinished_members() {
     let pid = child.id();
     let runs = out.join("runs");
     wait_until(
+        &mut child,
         "the first member to finish",
         Duration::from_secs(120),
         || finished(&runs.join("c0-s1")),
     );
     // The second member is starting: let it get into its run, then Ctrl-C the sweep.
     wait_until(
+        &mut child,
         "the second member to start",
         Duration::from_secs(30),
         || launch_child(pid).is_some(),
@@ -452,6 +468,11 @@ fn ctrl_c_then_restart_reruns_only_the_unfinished_members() {
         .map(|r| r["member"].clone())
         .collect();
     assert!(done.contains(&"c0-s1".to_string()), "{rows:?}");
+    // The member that was running when Ctrl-C came was stopped, not finished.
+    assert!(
+        rows.iter().any(|r| r["status"] == "interrupted"),
+        "no member was interrupted: {rows:?}"
+    );
     assert!(
         done.len() < 4,
         "the interrupt came after the whole sweep: {rows:?}"
@@ -522,7 +543,7 @@ fn a_killed_member_is_rerun_once_then_reported_failed() {
     let _serial = serial();
     let tmp = TempDir::new("kill");
     let out = tmp.path().join("k");
-    let child = sweep(&[
+    let mut child = sweep(&[
         "--grid",
         "learning_rate=0.001",
         "--seeds",
@@ -541,18 +562,24 @@ fn a_killed_member_is_rerun_once_then_reported_failed() {
     let plan = [true, false, true, true];
     let mut seen: Vec<u32> = Vec::new();
     for kill_it in plan {
-        wait_until("the next launch", Duration::from_secs(60), || {
-            launch_child(pid).is_some_and(|p| !seen.contains(&p))
-        });
+        wait_until(
+            &mut child,
+            "the next launch",
+            Duration::from_secs(60),
+            || launch_child(pid).is_some_and(|p| !seen.contains(&p)),
+        );
         let l = launch_child(pid).unwrap();
         seen.push(l);
         if kill_it {
             std::thread::sleep(Duration::from_millis(150));
             kill(l, libc::SIGKILL);
         }
-        wait_until("that launch to end", Duration::from_secs(60), || {
-            launch_child(pid) != Some(l)
-        });
+        wait_until(
+            &mut child,
+            "that launch to end",
+            Duration::from_secs(60),
+            || launch_child(pid) != Some(l),
+        );
     }
     let o = wait(child, Duration::from_secs(120));
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
