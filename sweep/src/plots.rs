@@ -10,6 +10,7 @@
 
 use crate::results::{median, MemberResult, Status};
 use crate::space::{Configuration, Value};
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -145,6 +146,78 @@ fn short(v: f64) -> String {
     }
 }
 
+/// A linear f64 axis with the ticks given (plotters' own float axes choose theirs).
+struct TickedAxis {
+    lo: f64,
+    hi: f64,
+    bold: Vec<f64>,
+    light: Vec<f64>,
+}
+
+impl Ranged for TickedAxis {
+    type ValueType = f64;
+    type FormatOption = DefaultFormatting;
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        let t = if self.hi > self.lo {
+            (v - self.lo) / (self.hi - self.lo)
+        } else {
+            0.5
+        };
+        limit.0 + ((limit.1 - limit.0) as f64 * t).round() as i32
+    }
+    fn key_points<H: KeyPointHint>(&self, hint: H) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            self.light.clone()
+        } else {
+            self.bold.clone()
+        }
+    }
+    fn range(&self) -> std::ops::Range<f64> {
+        self.lo..self.hi
+    }
+}
+
+/// The x axis' labelled ticks and its light grid lines, in axis coordinates: one tick per
+/// category; 1, 2 and 5 times the powers of ten on a log axis (every digit when those are
+/// too few); a 1-2-5 step on a linear axis.
+fn x_ticks(axis: &Axis, lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+    match axis {
+        Axis::Categorical(list) => ((0..list.len()).map(|i| i as f64).collect(), Vec::new()),
+        Axis::Numeric { log: true } => {
+            let within = |digits: &[f64]| -> Vec<f64> {
+                let mut v = Vec::new();
+                for e in (lo.floor() as i32 - 1)..=(hi.ceil() as i32 + 1) {
+                    for d in digits {
+                        let x = (d * 10f64.powi(e)).log10();
+                        if (lo..=hi).contains(&x) {
+                            v.push(x);
+                        }
+                    }
+                }
+                v
+            };
+            let all = within(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+            let main = within(&[1.0, 2.0, 5.0]);
+            (if main.len() >= 3 { main } else { all.clone() }, all)
+        }
+        Axis::Numeric { log: false } => {
+            let raw = (hi - lo) / 8.0;
+            let mag = 10f64.powf(raw.log10().floor());
+            let step = [1.0, 2.0, 5.0, 10.0]
+                .iter()
+                .map(|m| m * mag)
+                .find(|s| *s >= raw)
+                .unwrap_or(10.0 * mag);
+            let ticks = |step: f64| -> Vec<f64> {
+                let first = (lo / step).ceil() as i64;
+                let last = (hi / step).floor() as i64;
+                (first..=last).map(|k| k as f64 * step).collect()
+            };
+            (ticks(step), ticks(step / 5.0))
+        }
+    }
+}
+
 /// Writes both plots for every swept parameter into `out`; returns their paths. Nothing is
 /// drawn for a sweep without swept parameters or without finished members.
 pub fn write_plots(
@@ -187,22 +260,32 @@ fn draw(
     configs: &[Configuration],
     done: &[&MemberResult],
 ) -> Result<(), String> {
-    // (x, member's value or None when not solved, seed rank for the horizontal offset)
     let mut seeds: Vec<u64> = done.iter().map(|r| r.seed).collect();
     seeds.sort_unstable();
     seeds.dedup();
-    let points: Vec<(f64, Option<f64>, usize)> = done
+    // (x, the member's value or None when it did not solve)
+    let points: Vec<(f64, Option<f64>)> = done
         .iter()
         .filter_map(|r| {
             let v = configs[r.config].values.get(param)?;
             let x = axis.x(v);
-            let rank = seeds.iter().position(|s| *s == r.seed).unwrap_or(0);
-            x.is_finite().then(|| (x, metric.value(r), rank))
+            x.is_finite().then(|| (x, metric.value(r)))
         })
         .collect();
     let mut xs: Vec<f64> = points.iter().map(|p| p.0).collect();
     xs.sort_by(f64::total_cmp);
     xs.dedup();
+    // The members of one x sit side by side around it: (rank among them, their count).
+    let ranks: Vec<(usize, usize)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let same = |q: &&(f64, Option<f64>)| q.0 == p.0;
+            let rank = points[..i].iter().filter(same).count();
+            (rank, points.iter().filter(same).count())
+        })
+        .collect();
+    let widest = ranks.iter().map(|r| r.1).max().unwrap_or(1);
     let (x_lo, x_hi) = match axis {
         Axis::Categorical(list) => (-0.5, list.len() as f64 - 0.5),
         Axis::Numeric { .. } => {
@@ -215,12 +298,14 @@ fn draw(
             (lo - pad, hi + pad)
         }
     };
-    // Seeds sit side by side around their x: 1.5 % of the axis apart.
-    let spread = 0.015 * (x_hi - x_lo);
-    let offset = |rank: usize| (rank as f64 - (seeds.len() as f64 - 1.0) / 2.0) * spread;
+    // Members of one x are 1.5 % of the axis apart (less when there are many).
+    let spread = (0.015 * (x_hi - x_lo)).min(0.3 * (x_hi - x_lo) / widest as f64);
+    let offset =
+        |(rank, count): (usize, usize)| (rank as f64 - (count as f64 - 1.0) / 2.0) * spread;
     let solved: Vec<(f64, f64)> = points
         .iter()
-        .filter_map(|(x, y, r)| y.map(|y| (x + offset(*r), y)))
+        .zip(&ranks)
+        .filter_map(|((x, y), r)| y.map(|y| (x + offset(*r), y)))
         .collect();
     let y_max = solved.iter().map(|p| p.1).fold(0.0, f64::max);
     let y_max = if y_max > 0.0 { y_max } else { 1.0 };
@@ -235,8 +320,9 @@ fn draw(
     };
     let unsolved: Vec<(f64, f64)> = points
         .iter()
-        .filter(|p| p.1.is_none())
-        .map(|(x, _, r)| (x + offset(*r), band))
+        .zip(&ranks)
+        .filter(|(p, _)| p.1.is_none())
+        .map(|((x, _), r)| (x + offset(*r), band))
         .collect();
     // The median of each x over all its members (unsolved = never): drawn where finite.
     let medians: Vec<(f64, f64)> = xs
@@ -255,7 +341,7 @@ fn draw(
     root.fill(&WHITE).map_err(err)?;
     let n_seeds = seeds.len();
     let caption = format!(
-        "{} vs {param} ({n_seeds} seed{} per value)",
+        "{} vs {param} ({n_seeds} seed{} per configuration)",
         metric.title(),
         if n_seeds == 1 { "" } else { "s" }
     );
@@ -280,26 +366,25 @@ fn draw(
         Metric::Steps => crate::results::thousands(*v),
         Metric::Seconds => short(*v),
     };
-    let mut chart: ChartContext<
-        '_,
-        BitMapBackend<'_>,
-        Cartesian2d<RangedCoordf64, RangedCoordf64>,
-    > = ChartBuilder::on(&root)
-        .caption(&caption, (FONT, 26).into_font().style(FontStyle::Bold))
-        .margin(16)
-        .x_label_area_size(56)
-        .y_label_area_size(90)
-        .build_cartesian_2d(x_lo..x_hi, 0.0..y_hi)
-        .map_err(err)?;
-    let x_labels = match axis {
-        Axis::Categorical(list) => list.len() * 2 + 1,
-        Axis::Numeric { .. } => 10,
+    let (bold, light) = x_ticks(axis, x_lo, x_hi);
+    let x_range = TickedAxis {
+        lo: x_lo,
+        hi: x_hi,
+        bold,
+        light,
     };
+    let mut chart: ChartContext<'_, BitMapBackend<'_>, Cartesian2d<TickedAxis, RangedCoordf64>> =
+        ChartBuilder::on(&root)
+            .caption(&caption, (FONT, 26).into_font().style(FontStyle::Bold))
+            .margin(16)
+            .x_label_area_size(56)
+            .y_label_area_size(90)
+            .build_cartesian_2d(x_range, 0.0..y_hi)
+            .map_err(err)?;
     chart
         .configure_mesh()
         .x_desc(x_desc)
         .y_desc(metric.y_desc())
-        .x_labels(x_labels)
         .x_label_formatter(&x_label)
         .y_label_formatter(&y_label)
         .label_style((FONT, 16))
@@ -320,8 +405,8 @@ fn draw(
         .legend(move |(px, py)| PathElement::new(vec![(px, py), (px + 24, py)], median_style));
     chart
         .draw_series(medians.iter().map(|&p| {
-            // A short bar at each median, as wide as the seeds' points.
-            let half = spread * (n_seeds as f64 / 2.0 + 0.5);
+            // A short bar at each median, as wide as its points.
+            let half = spread * (widest as f64 / 2.0 + 0.5);
             PathElement::new(vec![(p.0 - half, p.1), (p.0 + half, p.1)], median_style)
         }))
         .map_err(err)?;
@@ -380,6 +465,19 @@ mod tests {
         assert_eq!(
             axis_for(&v(&["tanh", "relu", "tanh"]), false),
             Axis::Categorical(v(&["tanh", "relu"]))
+        );
+        let (bold, _) = x_ticks(
+            &Axis::Numeric { log: true },
+            (2e-4f64).log10(),
+            (4e-3f64).log10(),
+        );
+        let labels: Vec<String> = bold.iter().map(|v| short(10f64.powf(*v))).collect();
+        assert_eq!(labels, ["0.0002", "0.0005", "0.001", "0.002"]);
+        let (bold, _) = x_ticks(&Axis::Numeric { log: false }, 0.00046, 0.00104);
+        let labels: Vec<String> = bold.iter().map(|v| short(*v)).collect();
+        assert_eq!(
+            labels,
+            ["0.0005", "0.0006", "0.0007", "0.0008", "0.0009", "0.001"]
         );
         assert_eq!(short(0.0005), "0.0005");
         assert_eq!(short(0.00123456), "0.00123");

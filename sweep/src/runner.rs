@@ -16,6 +16,21 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
+/// `println!` that ignores a closed stdout (`sweep ... | head`): the members' results
+/// matter more than the console.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
+/// `eprintln!` that ignores a closed stderr.
+macro_rules! warn {
+    ($($t:tt)*) => {{
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 /// Exit codes of `sweep`.
 pub mod exit_code {
     /// Every member finished (solved or not).
@@ -298,7 +313,7 @@ pub fn execute(plan: Plan) -> Result<i32> {
     let out = &plan.out;
     let launch = plan.launch.clone().unwrap_or_else(default_launch);
     if !launch.is_file() {
-        eprintln!(
+        warn!(
             "sweep: error: {} not found: build it (cargo build --release -p proxima-launch, or ./run setup) or pass --launch PATH",
             launch.display()
         );
@@ -319,12 +334,12 @@ pub fn execute(plan: Plan) -> Result<i32> {
     );
     let run_dir = |m: &Member| out.join(files::RUNS).join(&m.name);
     if plan.dry_run {
-        println!(
+        say!(
             "sweep: {shape}, {parallel} at a time, into {}; the commands:",
             out.display()
         );
         for m in &members {
-            println!(
+            say!(
                 "  {}  {} {}",
                 m.name,
                 launch.display(),
@@ -336,7 +351,7 @@ pub fn execute(plan: Plan) -> Result<i32> {
     let _lock = match prepare_out(spec, out)? {
         Ok(l) => l,
         Err(msg) => {
-            eprintln!("sweep: error: {msg}");
+            warn!("sweep: error: {msg}");
             return Ok(exit_code::USAGE);
         }
     };
@@ -392,14 +407,14 @@ pub fn execute(plan: Plan) -> Result<i32> {
         }
     }
     if kept > 0 {
-        println!(
+        say!(
             "sweep: resuming {}: {kept} of {} members already finished, {} to run",
             out.display(),
             members.len(),
             queue.len()
         );
     } else {
-        println!(
+        say!(
             "sweep: {shape}, {parallel} at a time, into {}",
             out.display()
         );
@@ -431,9 +446,9 @@ pub fn execute(plan: Plan) -> Result<i32> {
             if stop_at.is_none() {
                 stop_at = Some(now);
                 if running.is_empty() {
-                    println!("sweep: stopping (no member was running)");
+                    say!("sweep: stopping (no member was running)");
                 } else {
-                    println!(
+                    say!(
                         "sweep: stopping: SIGINT sent to {} running member{}",
                         running.len(),
                         plural(running.len())
@@ -445,7 +460,7 @@ pub fn execute(plan: Plan) -> Result<i32> {
             if !killed && now.duration_since(t) > STOP_GRACE {
                 killed = true;
                 for r in &running {
-                    eprintln!(
+                    warn!(
                         "sweep: {} did not stop within {STOP_GRACE:?}; killing its processes",
                         members[r.index].name
                     );
@@ -550,7 +565,7 @@ pub fn execute(plan: Plan) -> Result<i32> {
                     // the same run name starts again.
                     wait_group_gone(r.child.id(), CRASH_GRACE);
                     if r.attempt < MAX_ATTEMPTS {
-                        eprintln!(
+                        warn!(
                             "sweep: {} ended abnormally ({why}); rerunning it once (log: {})",
                             m.name,
                             out.join(files::LOGS)
@@ -561,7 +576,7 @@ pub fn execute(plan: Plan) -> Result<i32> {
                         queue.push_front((r.index, r.attempt + 1, false));
                         continue;
                     }
-                    eprintln!(
+                    warn!(
                         "sweep: {} ended abnormally again ({why}); reported as failed",
                         m.name
                     );
@@ -599,7 +614,7 @@ pub fn execute(plan: Plan) -> Result<i32> {
             } else {
                 format!("{} seed={}", results::describe(values), m.seed)
             };
-            println!("sweep: [{done}/{total}] {} ({label}): {what}", m.name);
+            say!("sweep: [{done}/{total}] {} ({label}): {what}", m.name);
             write_results(&state)?;
         }
         if running.is_empty() && (queue.is_empty() || stop_at.is_some()) {
@@ -625,11 +640,11 @@ pub fn execute(plan: Plan) -> Result<i32> {
     let plots = match plots::write_plots(out, &params, &log_hints, &spec.configurations, &state) {
         Ok(p) => p,
         Err(e) => {
-            eprintln!("sweep: warning: the plots could not be drawn: {e}");
+            warn!("sweep: warning: the plots could not be drawn: {e}");
             Vec::new()
         }
     };
-    println!("\n{table}");
+    say!("\n{table}");
     let finished = state
         .iter()
         .filter(|s| s.status == Status::Finished)
@@ -640,20 +655,20 @@ pub fn execute(plan: Plan) -> Result<i32> {
     } else {
         format!(", {} plots", plots.len())
     };
-    println!(
+    say!(
         "sweep: results in {} ({}, {}{plot_note})",
         out.display(),
         files::RESULTS,
         files::TABLE
     );
     if stop_at.is_some() {
-        println!(
+        say!(
             "sweep: interrupted: {finished} of {total} members finished; run the same command again to resume"
         );
         return Ok(exit_code::INTERRUPTED);
     }
     if failed > 0 {
-        eprintln!(
+        warn!(
             "sweep: {failed} member{} failed twice (see results.csv and logs/)",
             plural(failed)
         );
