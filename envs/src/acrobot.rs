@@ -436,17 +436,16 @@ mod tests {
                 5.854409088606864e-17
             ]
         );
-        assert_eq!(
-            obs,
-            [
-                1.0,
-                -7.610731651784023e-18,
-                1.0,
-                5.854409249242537e-18,
-                -7.610731982656268e-17,
-                5.854409166524476e-17
-            ]
-        );
+        // The float32 observation as Gymnasium printed it (float64 repr of each float32).
+        let recorded: [f64; 6] = [
+            1.0,
+            -7.610731651784023e-18,
+            1.0,
+            5.854409249242537e-18,
+            -7.610731982656268e-17,
+            5.854409166524476e-17,
+        ];
+        assert_eq!(obs.map(f64::from), recorded);
         assert_eq!((r, term, trunc), (-1.0, false, false));
         // Straight up: terminal, reward 0.
         env.set_state([PI, 0.0, 0.0, 0.0]);

@@ -68,12 +68,13 @@ fn numpy_sincos_f32(x_in: f32, op: Trig) -> f32 {
     if x_in.is_nan() {
         return f32::NAN;
     }
-    // Cody-Waite's range; beyond it numpy calls libm.
+    // Cody-Waite's range (numpy's literals); beyond it numpy calls libm.
+    #[allow(clippy::excessive_precision)]
     let max_cody = match op {
         Trig::Sin => 117435.992f32,
         Trig::Cos => 71476.0625f32,
     };
-    if !(x_in.abs() <= max_cody) {
+    if x_in.abs() > max_cody {
         return match op {
             Trig::Sin => x_in.sin(),
             Trig::Cos => x_in.cos(),

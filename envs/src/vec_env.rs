@@ -8,6 +8,8 @@
 //! [`VecEnv::step_continuous`]; each refuses the other kind of action with
 //! [`EnvError::InvalidAction`].
 
+use std::borrow::Cow;
+
 use crate::acrobot::Acrobot;
 use crate::cartpole::CartPole;
 use crate::env::{EnvError, EnvSpec};
@@ -41,6 +43,11 @@ pub enum EnvRef<'a> {
 /// environments over their inherent fast paths).
 pub(crate) trait Member: Clone {
     const OBS_DIM: usize;
+    /// Every reward is exactly a float32 (CartPole's 1, Acrobot's -1/0, MountainCar's -1):
+    /// the loop then writes only the f32 rewards ([`VecEnv::rewards_f64`] widens them when
+    /// asked). A second store per env, or a widening pass after the loop, cost CartPole's
+    /// loop 3-5% at E = 16.
+    const F32_REWARDS: bool;
     type Obs: AsRef<[f32]> + Copy;
     fn fresh() -> Self;
     fn spec() -> &'static EnvSpec;
@@ -76,9 +83,10 @@ fn state_array<const N: usize>(id: &str, state: &[f64]) -> [f64; N] {
 }
 
 macro_rules! member {
-    ($ty:ty, $dim:expr, |$s:ident, $st:ident| $set:expr) => {
+    ($ty:ty, $dim:expr, $f32_rewards:expr, |$s:ident, $st:ident| $set:expr) => {
         impl Member for $ty {
             const OBS_DIM: usize = $dim;
+            const F32_REWARDS: bool = $f32_rewards;
             type Obs = [f32; $dim];
             #[inline]
             fn fresh() -> Self {
@@ -108,11 +116,11 @@ macro_rules! member {
     };
 }
 
-member!(CartPole, 4, |e, s| e.reset_to(s));
-member!(Acrobot, 6, |e, s| e.set_state(s));
-member!(MountainCar, 2, |e, s| e.reset_to(s));
-member!(MountainCarContinuous, 2, |e, s| e.reset_to(s));
-member!(Pendulum, 3, |e, s| e.reset_to(s));
+member!(CartPole, 4, true, |e, s| e.reset_to(s));
+member!(Acrobot, 6, true, |e, s| e.set_state(s));
+member!(MountainCar, 2, true, |e, s| e.reset_to(s));
+member!(MountainCarContinuous, 2, false, |e, s| e.reset_to(s));
+member!(Pendulum, 3, false, |e, s| e.reset_to(s));
 
 impl DiscreteMember for CartPole {
     const N: u64 = 2;
@@ -229,7 +237,9 @@ fn step_all<E: Member, A>(
         let (o, r, te, tr) = step(env, a);
         fin.copy_from_slice(o.as_ref());
         *rew = r as f32;
-        *rew64 = r;
+        if !E::F32_REWARDS {
+            *rew64 = r;
+        }
         *term = te;
         *trunc = tr;
         *ret += r;
@@ -488,10 +498,17 @@ impl VecEnv {
         &self.buf.rewards
     }
 
-    /// `[E]`: rewards of the last step, float64 as Gymnasium computes them.
-    #[inline]
-    pub fn rewards_f64(&self) -> &[f64] {
-        &self.buf.rewards_f64
+    /// `[E]`: rewards of the last step, float64 as Gymnasium computes them. Borrowed for
+    /// MountainCarContinuous-v0 and Pendulum-v1; for the environments whose rewards are all
+    /// float32 values (CartPole-v1, Acrobot-v1, MountainCar-v0) the f32 rewards widened, in
+    /// a new vector (the stepping loop does not keep a second copy for them).
+    pub fn rewards_f64(&self) -> Cow<'_, [f64]> {
+        let f32_rewards = each!(&self.envs, v => f32_rewards_of(v));
+        if f32_rewards {
+            Cow::Owned(self.buf.rewards.iter().map(|&r| r as f64).collect())
+        } else {
+            Cow::Borrowed(&self.buf.rewards_f64)
+        }
     }
 
     /// `[E]`: `terminated` of the last step.
@@ -584,6 +601,11 @@ impl VecEnv {
 #[inline]
 fn obs_dim_of<E: Member>(_: &[E]) -> usize {
     E::OBS_DIM
+}
+
+#[inline]
+fn f32_rewards_of<E: Member>(_: &[E]) -> bool {
+    E::F32_REWARDS
 }
 
 #[inline]

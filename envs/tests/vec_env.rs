@@ -428,8 +428,8 @@ mod other_envs {
         let mut sums = [0.0f64; 2];
         for _ in 0..200 {
             v.step_continuous(&[0.5, -1.25]).unwrap();
-            for i in 0..2 {
-                sums[i] += v.rewards_f64()[i];
+            for (i, sum) in sums.iter_mut().enumerate() {
+                *sum += v.rewards_f64()[i];
                 // Pendulum's rewards are not float32 values: the f32 buffer rounds them.
                 assert_eq!(v.rewards()[i], v.rewards_f64()[i] as f32);
             }

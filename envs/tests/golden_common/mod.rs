@@ -183,8 +183,6 @@ pub fn recorded_f32(v: &[f64], what: &str) -> Vec<f32> {
         .collect()
 }
 
-/// The recorded continuous action as the float32 values Gymnasium was given.
-
 /// The loader refuses a folder without episodes of `env_id` (another env's file doesn't
 /// count) and a folder that doesn't exist.
 pub fn check_loader_fails_without_episodes(env_id: &str) {
