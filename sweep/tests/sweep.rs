@@ -492,6 +492,11 @@ fn ctrl_c_then_restart_reruns_only_the_unfinished_members() {
         stdout.contains("run the same command again to resume"),
         "{stdout}"
     );
+    let interrupted: Vec<String> = rows
+        .iter()
+        .filter(|r| r["status"] == "interrupted")
+        .map(|r| r["member"].clone())
+        .collect();
     let kept: Vec<(String, SystemTime, String)> = done
         .iter()
         .map(|m| {
@@ -526,6 +531,13 @@ fn ctrl_c_then_restart_reruns_only_the_unfinished_members() {
             1,
             "{log}"
         );
+    }
+    // The interrupted member started over (a new run directory, not launch --resume).
+    for m in &interrupted {
+        let log = std::fs::read_to_string(out.join("logs").join(format!("{m}.log"))).unwrap();
+        let headers: Vec<&str> = log.lines().filter(|l| l.starts_with("== sweep")).collect();
+        assert_eq!(headers.len(), 2, "{log}");
+        assert!(headers.iter().all(|h| h.contains("--run-dir ")), "{log}");
     }
     let rows = results(&out);
     assert_eq!(rows.len(), 4);
@@ -748,4 +760,78 @@ learning_rate = { log_uniform = [1e-4, 3e-3] }
         Duration::from_secs(30),
     );
     assert_ne!(String::from_utf8_lossy(&o.stdout), a);
+}
+
+/// With --resume-interrupted, a member stopped by Ctrl-C continues from its checkpoint
+/// (launch --resume): its metrics keep the rows from before the interruption.
+#[test]
+fn resume_interrupted_continues_a_member_from_its_checkpoint() {
+    let _serial = serial();
+    let tmp = TempDir::new("resume");
+    let out = tmp.path().join("slow");
+    let out_s = out.to_str().unwrap();
+    // Small learning rates: runs that go on to the step budget, long enough to interrupt.
+    let args = [
+        "--grid",
+        "learning_rate=0.00005,0.0001",
+        "--max-env-steps",
+        "40960",
+        "--parallel",
+        "1",
+        "--out",
+        out_s,
+    ];
+    let mut child = sweep(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sweep");
+    let pid = child.id();
+    let second = out.join("runs").join("c1-s1");
+    let rows_of = |p: &Path| {
+        std::fs::read_to_string(p.join("metrics.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    wait_until(
+        &mut child,
+        "the second member's third update",
+        Duration::from_secs(120),
+        || rows_of(&second) >= 3,
+    );
+    kill(pid, libc::SIGINT);
+    let o = wait(child, Duration::from_secs(30));
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    let rows = results(&out);
+    assert_eq!(rows[1]["member"], "c1-s1");
+    assert_eq!(rows[1]["status"], "interrupted", "{rows:?}");
+    assert!(
+        second.join("checkpoint").join("state.json").exists(),
+        "no checkpoint"
+    );
+    let metrics = std::fs::read_to_string(second.join("metrics.csv")).unwrap();
+    let before: Vec<&str> = metrics.lines().collect();
+    assert!(before.len() >= 4, "{metrics}");
+
+    let mut again = args.to_vec();
+    again.push("--resume-interrupted");
+    let o = run(&mut sweep(&again), Duration::from_secs(240));
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let rows = results(&out);
+    assert!(rows.iter().all(|r| r["status"] == "finished"), "{rows:?}");
+    assert!(rows[1]["note"].contains("continued"), "{rows:?}");
+    check_rows_against_runs(&out, &rows);
+    let log = std::fs::read_to_string(out.join("logs").join("c1-s1.log")).unwrap();
+    let headers: Vec<&str> = log.lines().filter(|l| l.starts_with("== sweep")).collect();
+    assert_eq!(headers.len(), 2, "{log}");
+    assert!(headers[0].contains("--run-dir "), "{log}");
+    assert!(
+        headers[1].contains(&format!("--resume {}", second.display())),
+        "{log}"
+    );
+    // The resumed run kept the updates it had done.
+    let metrics = std::fs::read_to_string(second.join("metrics.csv")).unwrap();
+    let after: Vec<&str> = metrics.lines().collect();
+    assert!(after.len() > before.len(), "{metrics}");
+    assert_eq!(after[..3], before[..3], "{metrics}");
 }
