@@ -225,6 +225,15 @@ pub fn to_overrides(values: &BTreeMap<String, Value>) -> Result<PpoOverrides, St
         })
 }
 
+/// A clap error in one line: its first line and its tips, then where the flags are listed.
+pub fn one_line_clap_error(e: &clap::Error) -> String {
+    let text = e.to_string();
+    let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+    let mut parts: Vec<String> = lines.next().map(String::from).into_iter().collect();
+    parts.extend(lines.filter(|l| l.starts_with("tip:")).map(String::from));
+    format!("{} (sweep --help lists the flags)", parts.join("; "))
+}
+
 /// The fields an overrides value sets, as launch-flag text.
 fn overrides_to_values(o: &PpoOverrides) -> BTreeMap<String, Value> {
     let mut out = BTreeMap::new();

@@ -677,6 +677,15 @@ fn bad_input_is_one_line_and_exit_2_before_anything_starts() {
         );
         assert!(!out.exists(), "{list:?} created {}", out.display());
     }
+    // Flags sweep does not know are one line too.
+    let o = run(
+        &mut sweep(&["--grd", "x", "--out", out_s]),
+        Duration::from_secs(30),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("'--grd'") && err.contains("'--grid'"), "{err}");
     // A missing launch binary is found before anything starts too.
     let o = run(
         Command::new(env!("CARGO_BIN_EXE_sweep")).args([
