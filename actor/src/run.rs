@@ -1,14 +1,16 @@
 //! The actor process: follow the run spec, hold the newest weights, publish rollouts.
+//!
+//! [`run_actor`] is the driver: open the run's ports, wait for a learner's spec, follow it
+//! until the learner stops the run (or a new learner takes over, and the actor follows
+//! that one). Each step is a function or method below, in the order the driver calls them.
 
-use crate::actor_seed;
-use crate::collect::Collector;
 use anyhow::{bail, Context, Result};
-use proxima_envs::Space;
 use proxima_policy::{HostPolicy, PolicyArch};
 use proxima_protocol::{
-    open_node, shutdown, ControlSubscriber, RolloutPublisher, RunSpec, RunSpecSubscriber,
-    WeightsReadyListener, WeightsSubscriber, PROTOCOL_VERSION,
+    open_node, shutdown, ControlSubscriber, Node, RolloutLayout, RolloutPublisher, RunSpec,
+    RunSpecSubscriber, WeightsReadyListener, WeightsSubscriber, PROTOCOL_VERSION,
 };
+use proxima_rollout::{action_shape, actor_seed, distribution_for, Collector};
 use std::time::{Duration, Instant};
 
 /// How the actor process ended.
@@ -35,6 +37,35 @@ pub struct ActorOptions {
 #[error("run spec mismatch: {0}")]
 pub struct SpecMismatch(pub String);
 
+/// How following one learner ended.
+enum Followed {
+    Exit(ActorExit),
+    /// A restarted learner published a new spec: follow it.
+    NewLearner,
+}
+
+/// Runs one actor until the learner stops the run or a signal arrives.
+pub fn run_actor(opts: &ActorOptions) -> Result<ActorExit> {
+    let mut ports = Ports::open(opts)?;
+    loop {
+        let Some(spec) = ports.wait_for_spec(opts)? else {
+            return Ok(ActorExit::Interrupted);
+        };
+        let mut follower = Follower::new(&spec, opts, &ports.node)?;
+        match follower.collect_and_publish(&mut ports, opts)? {
+            Followed::Exit(exit) => return Ok(exit),
+            Followed::NewLearner => {
+                if !opts.quiet {
+                    eprintln!(
+                        "actor {}: a new learner took over run '{}'; following it",
+                        opts.actor_id, opts.run
+                    );
+                }
+            }
+        }
+    }
+}
+
 /// Checks the learner's spec against what this actor can run, and builds its network.
 pub fn check_spec(spec: &RunSpec, actor_id: u32) -> Result<PolicyArch, SpecMismatch> {
     if spec.protocol_version != PROTOCOL_VERSION {
@@ -52,18 +83,17 @@ pub fn check_spec(spec: &RunSpec, actor_id: u32) -> Result<PolicyArch, SpecMisma
             spec.env_id, obs_dim, spec.obs_dim
         )));
     }
-    match env.spec().action_space {
-        Space::Discrete { n } if n == spec.num_actions as usize => {}
-        ref other => {
-            return Err(SpecMismatch(format!(
-                "{} actions here are {other}, the learner says Discrete({})",
-                spec.env_id, spec.num_actions
-            )))
-        }
+    let space = &env.spec().action_space;
+    let dist = distribution_for(space);
+    if action_shape(dist) != spec.action {
+        return Err(SpecMismatch(format!(
+            "{} actions here are {space}, the learner says {}",
+            spec.env_id, spec.action
+        )));
     }
     let arch: PolicyArch = serde_json::from_str(&spec.policy_json)
         .map_err(|e| SpecMismatch(format!("cannot read the policy architecture: {e}")))?;
-    if arch.obs_dim != obs_dim || arch.num_actions != spec.num_actions as usize {
+    if arch.obs_dim != obs_dim || arch.action != dist {
         return Err(SpecMismatch(
             "the policy architecture does not fit the environment".into(),
         ));
@@ -86,24 +116,38 @@ pub fn check_spec(spec: &RunSpec, actor_id: u32) -> Result<PolicyArch, SpecMisma
     Ok(arch)
 }
 
-/// Runs one actor until the learner stops the run or a signal arrives.
-pub fn run_actor(opts: &ActorOptions) -> Result<ActorExit> {
-    let node = open_node(&opts.run, &format!("actor-{}", opts.actor_id))?;
-    let mut spec_sub = RunSpecSubscriber::new(&node)?;
-    let mut control = ControlSubscriber::new(&node)?;
-    let mut weights_ready = WeightsReadyListener::new(&node)?;
-    let mut weights_sub = WeightsSubscriber::new(&node)?;
+/// The ports an actor keeps across learners. Field order is drop order: the ports go
+/// before their node.
+struct Ports {
+    spec_sub: RunSpecSubscriber,
+    control: ControlSubscriber,
+    weights_ready: WeightsReadyListener,
+    weights_sub: WeightsSubscriber,
+    node: Node,
+}
 
-    'incarnation: loop {
-        // Wait for a learner's spec (either start order works).
+impl Ports {
+    fn open(opts: &ActorOptions) -> Result<Self> {
+        let node = open_node(&opts.run, &format!("actor-{}", opts.actor_id))?;
+        Ok(Self {
+            spec_sub: RunSpecSubscriber::new(&node)?,
+            control: ControlSubscriber::new(&node)?,
+            weights_ready: WeightsReadyListener::new(&node)?,
+            weights_sub: WeightsSubscriber::new(&node)?,
+            node,
+        })
+    }
+
+    /// Waits for a learner's spec (either start order works); `None` on a signal.
+    fn wait_for_spec(&mut self, opts: &ActorOptions) -> Result<Option<RunSpec>> {
         let waited = Instant::now();
         let mut told = false;
-        let spec = loop {
+        loop {
             if shutdown::requested() {
-                return Ok(ActorExit::Interrupted);
+                return Ok(None);
             }
-            if let Some(s) = spec_sub.latest()? {
-                break s;
+            if let Some(s) = self.spec_sub.latest()? {
+                return Ok(Some(s));
             }
             if !told && waited.elapsed() > Duration::from_secs(1) && !opts.quiet {
                 eprintln!(
@@ -119,92 +163,144 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorExit> {
                     opts.learner_timeout
                 );
             }
-            weights_ready.wait(Duration::from_millis(20))?;
-        };
-        let arch = check_spec(&spec, opts.actor_id)?;
+            self.weights_ready.wait(Duration::from_millis(20))?;
+        }
+    }
+}
+
+/// Following one learner: its spec, the network, the environments, the publisher and the
+/// weights version held.
+struct Follower {
+    spec: RunSpec,
+    layout: RolloutLayout,
+    policy: HostPolicy,
+    weights: Vec<f32>,
+    publisher: RolloutPublisher,
+    collector: Collector,
+    /// The policy version held (none before the first weights).
+    version: Option<u64>,
+    published_with_version: u32,
+    seq: u64,
+    last_weights: Instant,
+}
+
+impl Follower {
+    /// Checks the spec and builds what following it needs.
+    fn new(spec: &RunSpec, opts: &ActorOptions, node: &Node) -> Result<Self> {
+        let arch = check_spec(spec, opts.actor_id)?;
         let mut policy = HostPolicy::new(&arch)?;
         policy.seed_dropout(actor_seed(spec.seed, opts.actor_id) ^ 0xd0);
-        let mut weights = vec![0f32; arch.num_params()];
         let layout = spec.layout()?;
-        let mut publisher = RolloutPublisher::new(&node, layout)?;
-        let mut collector = Collector::new(
-            &spec.env_id,
-            spec.num_envs as usize,
-            spec.num_actions as usize,
-            actor_seed(spec.seed, opts.actor_id),
-            arch.dropout > 0.0,
-        )?;
-        let mut version: Option<u64> = None;
-        let mut published_with_version = 0u32;
-        let mut seq = 0u64;
-        let mut last_weights = Instant::now();
+        Ok(Self {
+            spec: spec.clone(),
+            layout,
+            weights: vec![0f32; arch.num_params()],
+            publisher: RolloutPublisher::new(node, layout)?,
+            collector: Collector::new(
+                &spec.env_id,
+                spec.num_envs as usize,
+                arch.action,
+                actor_seed(spec.seed, opts.actor_id),
+                arch.dropout > 0.0,
+            )?,
+            policy,
+            version: None,
+            published_with_version: 0,
+            seq: 0,
+            last_weights: Instant::now(),
+        })
+    }
+
+    /// The actor's loop for one learner: pick up the newest weights, collect a rollout
+    /// straight into shared memory, publish it; wait when the learner has enough rollouts
+    /// of the version held.
+    fn collect_and_publish(&mut self, ports: &mut Ports, opts: &ActorOptions) -> Result<Followed> {
         loop {
             if shutdown::requested() {
-                return Ok(ActorExit::Interrupted);
+                return Ok(Followed::Exit(ActorExit::Interrupted));
             }
-            if control.stop_requested()? {
-                if let Some(m) = control.stop_message() {
-                    if m.learner_start_unix_ms == spec.learner_start_unix_ms {
-                        return Ok(ActorExit::Stopped);
-                    }
-                }
+            if self.stop_requested(ports)? {
+                return Ok(Followed::Exit(ActorExit::Stopped));
             }
-            // A restarted learner publishes a new spec: follow it.
-            if let Some(newer) = spec_sub.latest()? {
-                if newer.learner_start_unix_ms != spec.learner_start_unix_ms {
-                    if !opts.quiet {
-                        eprintln!(
-                            "actor {}: a new learner took over run '{}'; following it",
-                            opts.actor_id, opts.run
-                        );
-                    }
-                    continue 'incarnation;
-                }
+            if self.learner_replaced(ports)? {
+                return Ok(Followed::NewLearner);
             }
-            if let Some(v) = weights_sub.receive_newer(version, &mut weights)? {
-                if weights_sub.learner_start_unix_ms() == Some(spec.learner_start_unix_ms) {
-                    policy.load_flat(&weights)?;
-                    version = Some(v);
-                    published_with_version = 0;
-                    last_weights = Instant::now();
-                }
-            }
-            let Some(v) = version else {
-                weights_ready.wait(Duration::from_millis(20))?;
+            self.take_newest_weights(ports)?;
+            let Some(version) = self.version else {
+                ports.weights_ready.wait(Duration::from_millis(20))?;
                 continue;
             };
-            if published_with_version >= spec.segments_per_version {
+            if self.published_with_version >= self.spec.segments_per_version {
                 // Enough rollouts of this version: wait for the learner's next weights.
-                if last_weights.elapsed() > opts.learner_timeout {
+                if self.last_weights.elapsed() > opts.learner_timeout {
                     bail!(
                         "the learner of run '{}' sent no new weights for {:?}",
                         opts.run,
                         opts.learner_timeout
                     );
                 }
-                weights_ready.wait(Duration::from_millis(20))?;
+                ports.weights_ready.wait(Duration::from_millis(20))?;
                 continue;
             }
-            let mut loan = publisher.loan_full()?;
-            collector.collect(
-                &mut policy,
-                layout.num_steps() as usize,
-                &mut loan.sections_mut(),
-            )?;
-            loan.set_episodes(
-                collector
-                    .episodes
-                    .iter()
-                    .map(|e| (e.episode_return as f32, e.length as f32)),
-            )?;
-            let h = loan.header_mut();
-            h.actor_id = opts.actor_id;
-            h.seq = seq;
-            h.policy_version = v;
-            h.learner_start_unix_ms = spec.learner_start_unix_ms;
-            loan.send().context("publishing a rollout")?;
-            seq += 1;
-            published_with_version += 1;
+            self.publish_one_rollout(version, opts.actor_id)?;
         }
+    }
+
+    /// Whether this learner asked the run to stop.
+    fn stop_requested(&self, ports: &mut Ports) -> Result<bool> {
+        Ok(ports.control.stop_requested()?
+            && ports
+                .control
+                .stop_message()
+                .is_some_and(|m| m.learner_start_unix_ms == self.spec.learner_start_unix_ms))
+    }
+
+    /// Whether another learner incarnation published its spec.
+    fn learner_replaced(&self, ports: &mut Ports) -> Result<bool> {
+        Ok(ports
+            .spec_sub
+            .latest()?
+            .is_some_and(|newer| newer.learner_start_unix_ms != self.spec.learner_start_unix_ms))
+    }
+
+    /// Loads weights newer than the version held, if this learner sent any.
+    fn take_newest_weights(&mut self, ports: &mut Ports) -> Result<()> {
+        if let Some(v) = ports
+            .weights_sub
+            .receive_newer(self.version, &mut self.weights)?
+        {
+            if ports.weights_sub.learner_start_unix_ms() == Some(self.spec.learner_start_unix_ms) {
+                self.policy.load_flat(&self.weights)?;
+                self.version = Some(v);
+                self.published_with_version = 0;
+                self.last_weights = Instant::now();
+            }
+        }
+        Ok(())
+    }
+
+    /// Collects T steps of the E environments into a loaned sample and sends it.
+    fn publish_one_rollout(&mut self, version: u64, actor_id: u32) -> Result<()> {
+        let mut loan = self.publisher.loan_full()?;
+        self.collector.collect(
+            &mut self.policy,
+            self.layout.num_steps() as usize,
+            &mut loan.sections_mut(),
+        )?;
+        loan.set_episodes(
+            self.collector
+                .episodes
+                .iter()
+                .map(|e| (e.episode_return as f32, e.length as f32)),
+        )?;
+        let h = loan.header_mut();
+        h.actor_id = actor_id;
+        h.seq = self.seq;
+        h.policy_version = version;
+        h.learner_start_unix_ms = self.spec.learner_start_unix_ms;
+        loan.send().context("publishing a rollout")?;
+        self.seq += 1;
+        self.published_with_version += 1;
+        Ok(())
     }
 }

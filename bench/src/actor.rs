@@ -17,11 +17,10 @@
 use crate::report::Row;
 use crate::stats;
 use anyhow::{bail, Context, Result};
-use proxima_actor::collect::Collector;
-use proxima_actor::OwnedRollout;
 use proxima_learner::Policy;
 use proxima_learner::PpoConfig;
 use proxima_policy::HostPolicy;
+use proxima_rollout::{distribution_for, Collector, OwnedRollout};
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -70,18 +69,21 @@ pub fn collect_rates(
 ) -> Result<(Vec<f64>, bool)> {
     let env = proxima_envs::make(ENV_ID)?;
     let obs_dim = env.spec().observation_space.dim();
-    let num_actions = match env.spec().action_space {
-        proxima_envs::Space::Discrete { n } => n,
-        _ => bail!("{ENV_ID} should have discrete actions"),
-    };
+    let dist = distribution_for(&env.spec().action_space);
     // The fast preset's network with its initial (orthogonal) weights, in both evaluators.
     tch::manual_seed(seed as i64);
-    let arch = PpoConfig::fast().policy_arch(obs_dim, num_actions);
+    let arch = PpoConfig::fast().policy_arch(obs_dim, dist);
     let torch = Policy::new(&arch, tch::Device::Cpu)?;
     let mut host = HostPolicy::new(&arch)?;
     host.load_flat(&torch.to_flat_vec()?)?;
-    let mut collector = Collector::new(ENV_ID, num_envs, num_actions, seed, false)?;
-    let mut rollout = OwnedRollout::new(num_steps as u32, num_envs as u32, obs_dim as u32)?;
+    let mut collector = Collector::new(ENV_ID, num_envs, dist, seed, false)?;
+    let layout = proxima_protocol::RolloutLayout::new(
+        num_steps as u32,
+        num_envs as u32,
+        obs_dim as u32,
+        dist.action_dim() as u32,
+    )?;
+    let mut rollout = OwnedRollout::new(layout);
     let mut collect = |rollout: &mut OwnedRollout| match acting {
         Acting::Host => collector.collect(&mut host, num_steps, &mut rollout.sections_mut()),
         Acting::Torch => collector.collect(&torch, num_steps, &mut rollout.sections_mut()),

@@ -92,7 +92,15 @@ pub fn measure(
 ) -> Result<(Vec<f64>, Vec<f64>)> {
     let cfg = bench_config(minibatch, samples, epochs);
     tch::manual_seed(1);
-    let policy = Policy::new(&cfg.policy_arch(OBS_DIM, NUM_ACTIONS), Device::Cpu)?;
+    let policy = Policy::new(
+        &cfg.policy_arch(
+            OBS_DIM,
+            proxima_policy::ActionDistribution::Categorical {
+                num_actions: NUM_ACTIONS,
+            },
+        ),
+        Device::Cpu,
+    )?;
     let batch = synthetic_batch(&policy, samples, 2);
     let mut proxima = PpoUpdater::new(policy, &cfg);
     let mut reference = ReferencePpo::new(&cfg, OBS_DIM, NUM_ACTIONS)?;

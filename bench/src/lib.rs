@@ -210,7 +210,10 @@ pub fn run(cli: Cli) -> Result<()> {
                     weights_subscribers: vec![1, 2, 4],
                     weights_messages: if cli.quick { 60 } else { 1000 },
                     num_params: proxima_learner::PpoConfig::fast()
-                        .policy_arch(transport::OBS_DIM as usize, 2)
+                        .policy_arch(
+                            transport::OBS_DIM as usize,
+                            proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
+                        )
                         .num_params(),
                 };
                 rows.extend(transport::run(&opts, &progress)?);

@@ -196,7 +196,11 @@ mod tests {
         let mut cfg = crate::learner::bench_config(64, 256, 2);
         cfg.shuffle = false;
         tch::manual_seed(5);
-        let policy = Policy::new(&cfg.policy_arch(4, 2), Device::Cpu).unwrap();
+        let arch = cfg.policy_arch(
+            4,
+            proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
+        );
+        let policy = Policy::new(&arch, Device::Cpu).unwrap();
         let batch = crate::learner::synthetic_batch(&policy, 256, 6);
         let mut reference = ReferencePpo::new(&cfg, 4, 2).unwrap();
         let vars = reference.vs.variables();

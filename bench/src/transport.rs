@@ -159,7 +159,7 @@ pub fn rollout_pub_main(
     interval_us: u64,
     send_timeout_ms: u64,
 ) -> Result<()> {
-    let layout = RolloutLayout::new(num_steps, num_envs, OBS_DIM)?;
+    let layout = RolloutLayout::new(num_steps, num_envs, OBS_DIM, 1)?;
     let node = open_node(run, "bench-pub")?;
     let mut publisher =
         RolloutPublisher::with_send_timeout(&node, layout, Duration::from_millis(send_timeout_ms))?;
@@ -221,7 +221,7 @@ fn rollout_exchange(
     let mut ready = RolloutReadyListener::new(&node)?;
     let ctx = ValidationContext {
         layout,
-        num_actions: 2,
+        action: proxima_protocol::ActionShape::Discrete { num_actions: 2 },
         num_actors: 1,
         current_policy_version: 0,
         learner_start_unix_ms: LEARNER_START,
@@ -419,7 +419,7 @@ fn weights_broadcast(opts: &TransportOptions, n: usize) -> Result<Vec<Vec<(u64, 
 pub fn run(opts: &TransportOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for &(t, e) in &opts.rollout_sizes {
-        let layout = RolloutLayout::new(t, e, OBS_DIM)?;
+        let layout = RolloutLayout::new(t, e, OBS_DIM, 1)?;
         let case = format!("rollout T={t} E={e} ({:.1} KiB)", kib(&layout));
         let stamps = rollout_exchange(opts, layout, opts.latency_messages, opts.interval_us, 0)?;
         let mut dropped = opts.latency_messages - stamps.len();

@@ -14,7 +14,7 @@
 //! [`PpoOverrides`] (every field optional) for command-line flags and TOML files, which are
 //! laid over a preset in that order: preset, then file, then flags.
 
-use proxima_policy::{Activation, InitScheme, PolicyArch};
+use proxima_policy::{ActionDistribution, Activation, InitScheme, PolicyArch};
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 
@@ -151,6 +151,8 @@ define_config! {
     shared_backbone: bool,
     /// Weight initialisation: torch_default or orthogonal
     init: InitScheme,
+    /// Initial log standard deviation of a Gaussian policy (continuous actions)
+    log_std_init: f64,
     /// Mean return at which the task counts as solved (475 for CartPole-v1)
     reward_threshold: f64,
     /// Solved when: greedy_mean (greedy mean over eval_episodes fresh episodes) or rolling_test_mean (the tutorial's mean of the last n_trials test episodes)
@@ -226,6 +228,7 @@ impl PpoConfig {
             dropout: 0.2,
             shared_backbone: false,
             init: InitScheme::TorchDefault,
+            log_std_init: 0.0,
             reward_threshold: 475.0,
             solved_criterion: SolvedCriterion::RollingTestMean,
             eval_episodes: 1,
@@ -276,6 +279,7 @@ impl PpoConfig {
             dropout: 0.0,
             shared_backbone: false,
             init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
             solved_criterion: SolvedCriterion::GreedyMean,
             eval_episodes: 100,
             eval_interval: 1,
@@ -311,15 +315,16 @@ impl PpoConfig {
     }
 
     /// The network this configuration asks for, on an environment's spaces.
-    pub fn policy_arch(&self, obs_dim: usize, num_actions: usize) -> PolicyArch {
+    pub fn policy_arch(&self, obs_dim: usize, action: ActionDistribution) -> PolicyArch {
         PolicyArch {
             obs_dim,
-            num_actions,
+            action,
             hidden: self.hidden_dimensions,
             activation: self.activation,
             dropout: self.dropout,
             shared_backbone: self.shared_backbone,
             init: self.init,
+            log_std_init: self.log_std_init,
         }
     }
 
@@ -470,7 +475,9 @@ impl PpoConfig {
         check(!(self.synchronous && self.max_policy_lag > 0), || {
             "synchronous mode uses only the newest policy version: set max_policy_lag = 0 or synchronous = false".into()
         })?;
-        self.policy_arch(4, 2).validate()
+        // The network options alone (the environment's sizes come later).
+        self.policy_arch(1, ActionDistribution::Categorical { num_actions: 2 })
+            .validate()
     }
 }
 

@@ -17,15 +17,16 @@
 use crate::config::{PpoConfig, Reduction, ValueLossKind};
 use crate::loss;
 use crate::network::Policy;
-use proxima_policy::Activation;
+use proxima_policy::{Activation, LayerIndices};
 use tch::{Kind, Tensor};
 
-/// One minibatch as the loss sees it: `obs` `[B, obs_dim]`, `actions` `[B]` (int64),
-/// `actions_onehot` `[B, A]` (f32), the rest `[B]`.
+/// One minibatch as the loss sees it: `obs` `[B, obs_dim]`, `actions` `[B]` (int64) or
+/// `[B, action_dim]` (f32), `actions_onehot` `[B, A]` (f32; for the closed form of a
+/// categorical policy only), the rest `[B]`.
 pub struct Minibatch {
     pub obs: Tensor,
     pub actions: Tensor,
-    pub actions_onehot: Tensor,
+    pub actions_onehot: Option<Tensor>,
     pub behavior_log_probs: Tensor,
     pub advantages: Tensor,
     pub returns: Tensor,
@@ -62,7 +63,8 @@ pub fn loss_terms(
 /// buffer laid out like them.
 pub struct AnalyticGrad {
     activation: Activation,
-    shared_backbone: bool,
+    /// Where each layer sits in the parameter order.
+    layers: LayerIndices,
     /// `[P]`, rewritten whole by every [`AnalyticGrad::loss_and_grad`].
     grad: Tensor,
     /// The parameters, layout order, shaped (views of the policy's flat buffer).
@@ -74,9 +76,11 @@ pub struct AnalyticGrad {
 }
 
 impl AnalyticGrad {
-    /// Whether the closed form covers this network (it leaves dropout to autograd).
+    /// Whether the closed form covers this network: a categorical policy without dropout.
+    /// Dropout and the Gaussian policy of continuous actions take the autograd gradient
+    /// ([`crate::update::autograd_loss_and_grad`]).
     pub fn supports(policy: &Policy) -> bool {
-        policy.arch().dropout == 0.0
+        policy.arch().dropout == 0.0 && policy.arch().action.is_discrete()
     }
 
     /// Views into `policy`'s flat buffer. The views stay valid because every parameter
@@ -109,7 +113,7 @@ impl AnalyticGrad {
         let grads = shaped(&grad);
         Self {
             activation: policy.arch().activation,
-            shared_backbone: policy.arch().shared_backbone,
+            layers: policy.arch().layer_indices(),
             grad,
             params,
             params_t,
@@ -147,21 +151,28 @@ impl AnalyticGrad {
         want_dx.then(|| dy.mm(&self.params[w]))
     }
 
-    /// The hidden layers `w` and `w + 2` from `x`: returns `(h1, h2)`.
-    fn hidden(&self, x: &Tensor, w: usize) -> (Tensor, Tensor) {
-        let h1 = self.activate(self.linear(x, w));
-        let h2 = self.activate(self.linear(&h1, w + 2));
+    /// The hidden layers of `trunk` (its first two entries) from `x`: returns `(h1, h2)`.
+    fn hidden(&self, x: &Tensor, trunk: [usize; 3]) -> (Tensor, Tensor) {
+        let h1 = self.activate(self.linear(x, trunk[0]));
+        let h2 = self.activate(self.linear(&h1, trunk[1]));
         (h1, h2)
     }
 
     /// Backward pass of [`AnalyticGrad::hidden`] from `d loss / d h2`.
-    fn hidden_backward(&self, dh2: &Tensor, x: &Tensor, h1: &Tensor, h2: &Tensor, w: usize) {
+    fn hidden_backward(
+        &self,
+        dh2: &Tensor,
+        x: &Tensor,
+        h1: &Tensor,
+        h2: &Tensor,
+        trunk: [usize; 3],
+    ) {
         let dz2 = self.activation_backward(dh2, h2);
         let dh1 = self
-            .linear_backward(&dz2, h1, w + 2, true)
+            .linear_backward(&dz2, h1, trunk[1], true)
             .expect("asked for dx");
         let dz1 = self.activation_backward(&dh1, h1);
-        self.linear_backward(&dz1, x, w, false);
+        self.linear_backward(&dz1, x, trunk[0], false);
     }
 
     /// The gradient of the PPO loss on `mb` (the same loss as [`crate::update`]'s autograd
@@ -181,18 +192,15 @@ impl AnalyticGrad {
         };
         // Forward.
         let x = &mb.obs;
-        let (actor, critic, logits, value_out) = if self.shared_backbone {
-            let h = self.hidden(x, 0);
-            let logits = self.linear(&h.1, 4);
-            let values = self.linear(&h.1, 6);
-            (h, None, logits, values)
-        } else {
-            let ha = self.hidden(x, 0);
-            let logits = self.linear(&ha.1, 4);
-            let hc = self.hidden(x, 6);
-            let values = self.linear(&hc.1, 10);
-            (ha, Some(hc), logits, values)
-        };
+        let idx = self.layers;
+        let actor = self.hidden(x, idx.actor);
+        let logits = self.linear(&actor.1, idx.actor[2]);
+        let critic = (!idx.shared()).then(|| self.hidden(x, idx.critic));
+        let value_out = self.linear(&critic.as_ref().unwrap_or(&actor).1, idx.critic[2]);
+        let actions_onehot = mb
+            .actions_onehot
+            .as_ref()
+            .expect("the closed form is used for categorical policies, with one-hot actions");
         let values = value_out.view([b]);
 
         // Policy loss -reduce(min(rA, clip(r)A)) - c reduce(H): its gradient with respect
@@ -200,7 +208,7 @@ impl AnalyticGrad {
         // zero gradient when it is the smaller), and d log pi(a|s) / d logits = onehot - p.
         let log_p = logits.log_softmax(-1, Kind::Float);
         let p = log_p.exp();
-        let new_log_probs = (&log_p * &mb.actions_onehot).sum_dim_intlist(-1, false, Kind::Float);
+        let new_log_probs = (&log_p * actions_onehot).sum_dim_intlist(-1, false, Kind::Float);
         let log_ratio = new_log_probs - &mb.behavior_log_probs;
         let ratio = log_ratio.exp();
         let unclipped = &ratio * &mb.advantages;
@@ -208,7 +216,7 @@ impl AnalyticGrad {
         let unclipped_smaller = unclipped.le_tensor(&clipped);
         let policy_scale = per_sample(cfg.policy_loss_reduction);
         let minus_dloss_dlog_p = (&unclipped * &unclipped_smaller) * policy_scale;
-        let mut dlogits = (&p - &mb.actions_onehot) * minus_dloss_dlog_p.unsqueeze(1);
+        let mut dlogits = (&p - actions_onehot) * minus_dloss_dlog_p.unsqueeze(1);
         let entropy = (cfg.entropy_coefficient > 0.0 || measure)
             .then(|| -(&p * &log_p).sum_dim_intlist(-1, false, Kind::Float));
         if cfg.entropy_coefficient > 0.0 {
@@ -246,22 +254,25 @@ impl AnalyticGrad {
         let dvalues = (dvalues * value_scale).unsqueeze(1);
 
         // Backward.
-        if self.shared_backbone {
-            self.linear_backward(&dlogits, &actor.1, 4, false);
-            self.linear_backward(&dvalues, &actor.1, 6, false);
-            let mut dh = dlogits.mm(&self.params[4]);
-            let _ = dh.addmm_(&dvalues, &self.params[6]);
-            self.hidden_backward(&dh, x, &actor.0, &actor.1, 0);
-        } else {
-            let critic = critic.expect("separate trunks");
-            let dha = self
-                .linear_backward(&dlogits, &actor.1, 4, true)
-                .expect("dx");
-            self.hidden_backward(&dha, x, &actor.0, &actor.1, 0);
-            let dhc = self
-                .linear_backward(&dvalues, &critic.1, 10, true)
-                .expect("dx");
-            self.hidden_backward(&dhc, x, &critic.0, &critic.1, 6);
+        let (actor_head, critic_head) = (idx.actor[2], idx.critic[2]);
+        match &critic {
+            None => {
+                self.linear_backward(&dlogits, &actor.1, actor_head, false);
+                self.linear_backward(&dvalues, &actor.1, critic_head, false);
+                let mut dh = dlogits.mm(&self.params[actor_head]);
+                let _ = dh.addmm_(&dvalues, &self.params[critic_head]);
+                self.hidden_backward(&dh, x, &actor.0, &actor.1, idx.actor);
+            }
+            Some(critic) => {
+                let dha = self
+                    .linear_backward(&dlogits, &actor.1, actor_head, true)
+                    .expect("dx");
+                self.hidden_backward(&dha, x, &actor.0, &actor.1, idx.actor);
+                let dhc = self
+                    .linear_backward(&dvalues, &critic.1, critic_head, true)
+                    .expect("dx");
+                self.hidden_backward(&dhc, x, &critic.0, &critic.1, idx.critic);
+            }
         }
 
         let terms = measure.then(|| {
@@ -286,10 +297,14 @@ mod tests {
     use super::*;
     use crate::batch::Batch;
     use crate::update::{autograd_loss_and_grad, PpoUpdater};
+    use proxima_policy::ActionDistribution;
     use tch::Device;
 
     const OBS: i64 = 4;
     const ACTIONS: i64 = 3;
+    const CATEGORICAL: ActionDistribution = ActionDistribution::Categorical {
+        num_actions: ACTIONS as usize,
+    };
 
     /// A minibatch of `b` random samples whose behavior log-probabilities are the policy's
     /// own, perturbed by up to ±0.6 so that ratios land on both sides of the clip range, and
@@ -303,7 +318,7 @@ mod tests {
         let own = loss::log_prob(&logits, &actions);
         Minibatch {
             behavior_log_probs: own + (Tensor::rand([b], opts) - 0.5) * 1.2,
-            actions_onehot: actions.one_hot(ACTIONS).to_kind(Kind::Float),
+            actions_onehot: Some(actions.one_hot(ACTIONS).to_kind(Kind::Float)),
             actions,
             advantages: Tensor::randn([b], opts),
             returns: Tensor::randn([b], opts) * 2.0,
@@ -339,7 +354,7 @@ mod tests {
                                 cfg.value_coefficient = 0.7;
                                 tch::manual_seed(cases);
                                 let policy = Policy::new(
-                                    &cfg.policy_arch(OBS as usize, ACTIONS as usize),
+                                    &cfg.policy_arch(OBS as usize, CATEGORICAL),
                                     Device::Cpu,
                                 )
                                 .unwrap();
@@ -377,11 +392,7 @@ mod tests {
     fn test_minibatch_exercises_both_clips() {
         let cfg = PpoConfig::fast();
         tch::manual_seed(0);
-        let policy = Policy::new(
-            &cfg.policy_arch(OBS as usize, ACTIONS as usize),
-            Device::Cpu,
-        )
-        .unwrap();
+        let policy = Policy::new(&cfg.policy_arch(OBS as usize, CATEGORICAL), Device::Cpu).unwrap();
         let mb = minibatch(&policy, 200, 7);
         let (logits, values) = tch::no_grad(|| policy.forward(&mb.obs, false));
         let ratio = (loss::log_prob(&logits, &mb.actions) - &mb.behavior_log_probs).exp();
@@ -412,7 +423,7 @@ mod tests {
             cfg.shuffle = shuffle;
             cfg.entropy_coefficient = 0.01;
             tch::manual_seed(3);
-            let arch = cfg.policy_arch(OBS as usize, ACTIONS as usize);
+            let arch = cfg.policy_arch(OBS as usize, CATEGORICAL);
             let policy = Policy::new(&arch, Device::Cpu).unwrap();
             let mut twin = Policy::new(&arch, Device::Cpu).unwrap();
             twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
@@ -457,7 +468,12 @@ mod tests {
     fn dropout_uses_autograd() {
         let mut cfg = PpoConfig::fast();
         cfg.dropout = 0.1;
-        let policy = Policy::new(&cfg.policy_arch(4, 2), Device::Cpu).unwrap();
+        let policy = Policy::new(&cfg.policy_arch(4, CATEGORICAL), Device::Cpu).unwrap();
+        assert!(!PpoUpdater::new(policy, &cfg).uses_analytic_gradient());
+        // A Gaussian policy (continuous actions) takes the autograd gradient too.
+        let cfg = PpoConfig::fast();
+        let gaussian = ActionDistribution::DiagGaussian { action_dim: 2 };
+        let policy = Policy::new(&cfg.policy_arch(4, gaussian), Device::Cpu).unwrap();
         assert!(!PpoUpdater::new(policy, &cfg).uses_analytic_gradient());
     }
 }

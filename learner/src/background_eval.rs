@@ -139,12 +139,13 @@ mod tests {
     fn evaluates_a_snapshot_off_the_calling_thread() {
         let arch = PolicyArch {
             obs_dim: 4,
-            num_actions: 2,
+            action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
             hidden: 8,
             activation: Activation::Tanh,
             dropout: 0.0,
             shared_backbone: false,
             init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
         };
         let mut ev = BackgroundEvaluator::new(&arch, "CartPole-v1", 10, None, 475.0, 0).unwrap();
         let job = EvalJob {

@@ -5,65 +5,15 @@ use crate::advantage::{self, GaeInput};
 use crate::config::PpoConfig;
 use crate::loss::explained_variance;
 use crate::network::{NetworkError as PolicyError, Policy};
-use proxima_protocol::{RolloutLayout, RolloutSections};
-use tch::{Kind, Tensor};
-
-/// One rollout as the learner reads it: `T` steps of `E` environments, every `[T * E]`
-/// slice row-major `[t][env]`. Borrowed, so it can point straight into shared memory.
-#[derive(Clone, Copy)]
-pub struct Segment<'a> {
-    pub num_steps: usize,
-    pub num_envs: usize,
-    pub obs_dim: usize,
-    /// `[(T + 1) * E * obs_dim]`; row T is the bootstrap observation after the last step.
-    pub observations: &'a [f32],
-    /// `[T * E]` discrete action indices, stored as f32.
-    pub actions: &'a [f32],
-    /// `[T * E]` log pi_behavior(a_t | s_t) when the actor acted.
-    pub behavior_log_probs: &'a [f32],
-    /// `[T * E]` V_behavior(s_t) when the actor acted.
-    pub behavior_values: &'a [f32],
-    /// `[T * E]`
-    pub rewards: &'a [f32],
-    /// `[T * E]` 0.0 / 1.0
-    pub terminated: &'a [f32],
-    /// `[T * E]` 0.0 / 1.0
-    pub truncated: &'a [f32],
-    /// `[T * E * obs_dim]` last observation of an episode that ended at step t; zeros elsewhere.
-    pub final_observations: &'a [f32],
-}
-
-impl<'a> Segment<'a> {
-    /// A rollout as it travels (shared memory or an owned buffer of the same layout).
-    pub fn from_sections(layout: &RolloutLayout, s: &RolloutSections<'a>) -> Self {
-        Segment {
-            num_steps: layout.num_steps() as usize,
-            num_envs: layout.num_envs() as usize,
-            obs_dim: layout.obs_dim() as usize,
-            observations: s.observations,
-            actions: s.actions,
-            behavior_log_probs: s.behavior_log_probs,
-            behavior_values: s.behavior_values,
-            rewards: s.rewards,
-            terminated: s.terminated,
-            truncated: s.truncated,
-            final_observations: s.final_observations,
-        }
-    }
-
-    pub fn len(&self) -> usize {
-        self.num_steps * self.num_envs
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
+use proxima_policy::ActionDistribution;
+pub use proxima_rollout::Segment;
+use tch::Tensor;
 
 /// The tensors of one update, `N` samples.
 pub struct Batch {
     /// `[N, obs_dim]`
     pub obs: Tensor,
-    /// `[N]` int64
+    /// The actions: `[N]` int64 indices (categorical) or `[N, action_dim]` f32 (Gaussian).
     pub actions: Tensor,
     /// `[N]` log-probabilities of the actions under the policy that acted.
     pub behavior_log_probs: Tensor,
@@ -94,13 +44,15 @@ fn tensor(v: &[f32], device: tch::Device) -> Result<Tensor, PolicyError> {
 pub struct BatchBuilder {
     chunks: Vec<((u32, u64), Chunk)>,
     rows: Vec<f32>,
-    logits: Vec<f32>,
+    /// `[rows * param_dim]` distribution parameters of the last rollout's rows.
+    params: Vec<f32>,
     values: Vec<f32>,
 }
 
 struct Chunk {
     obs: Vec<f32>,
-    actions: Vec<i64>,
+    /// `[T * E * action_dim]` as they travelled.
+    actions: Vec<f32>,
     logp: Vec<f32>,
     values: Vec<f32>,
     advantages: Vec<f32>,
@@ -137,36 +89,37 @@ impl BatchBuilder {
         cfg: &PpoConfig,
         check_behavior: bool,
     ) -> Result<bool, PolicyError> {
-        let d = s.obs_dim;
-        let (t_len, e) = (s.num_steps, s.num_envs);
+        let (d, t_len, e) = (s.obs_dim(), s.num_steps(), s.num_envs());
+        let data = &s.data;
         self.rows.clear();
         self.rows
-            .extend_from_slice(&s.observations[..(t_len + 1) * e * d]);
+            .extend_from_slice(&data.observations[..(t_len + 1) * e * d]);
         let mut truncated_at = Vec::new();
         for i in 0..s.len() {
-            if s.truncated[i] > 0.5 && s.terminated[i] <= 0.5 {
+            if data.truncated[i] > 0.5 && data.terminated[i] <= 0.5 {
                 self.rows
-                    .extend_from_slice(&s.final_observations[i * d..(i + 1) * d]);
+                    .extend_from_slice(&data.final_observations[i * d..(i + 1) * d]);
                 truncated_at.push(i);
             }
         }
         let n_rows = self.rows.len() / d;
+        let dist = policy.arch().action;
+        let p = dist.param_dim();
         self.values.resize(n_rows, 0.0);
-        self.logits.resize(n_rows * policy.arch().num_actions, 0.0);
+        self.params.resize(n_rows * p, 0.0);
         policy.infer_host(
             &self.rows,
             n_rows,
             false,
-            &mut self.logits,
+            &mut self.params,
             &mut self.values,
         )?;
-        let a = policy.arch().num_actions;
         if check_behavior
             && !crate::behavior_check::log_probs_match(
-                &self.logits[..s.len() * a],
-                a,
-                s.actions,
-                s.behavior_log_probs,
+                dist,
+                &self.params[..s.len() * p],
+                data.actions,
+                data.behavior_log_probs,
             )
         {
             return Ok(false);
@@ -178,11 +131,11 @@ impl BatchBuilder {
         let values = self.values[..t_len * e].to_vec();
         let input = GaeInput {
             num_envs: e,
-            rewards: s.rewards,
+            rewards: data.rewards,
             values: &values,
             bootstrap_values: &self.values[t_len * e..(t_len + 1) * e],
-            terminated: s.terminated,
-            truncated: s.truncated,
+            terminated: data.terminated,
+            truncated: data.truncated,
             truncation_values: &truncation_values,
         };
         let mut advantages = vec![0f32; s.len()];
@@ -197,9 +150,9 @@ impl BatchBuilder {
         self.chunks.push((
             key,
             Chunk {
-                obs: s.observations[..t_len * e * d].to_vec(),
-                actions: s.actions.iter().map(|&a| a as i64).collect(),
-                logp: s.behavior_log_probs.to_vec(),
+                obs: data.observations[..t_len * e * d].to_vec(),
+                actions: data.actions.to_vec(),
+                logp: data.behavior_log_probs.to_vec(),
                 values,
                 advantages,
                 returns,
@@ -209,7 +162,12 @@ impl BatchBuilder {
     }
 
     /// The batch of everything pushed, in key order; the builder is empty again afterwards.
-    pub fn finish(&mut self, obs_dim: usize, device: tch::Device) -> Result<Batch, PolicyError> {
+    pub fn finish(
+        &mut self,
+        obs_dim: usize,
+        dist: ActionDistribution,
+        device: tch::Device,
+    ) -> Result<Batch, PolicyError> {
         self.chunks.sort_by_key(|(k, _)| *k);
         let chunks = std::mem::take(&mut self.chunks);
         let cat = |f: &dyn Fn(&Chunk) -> &[f32]| {
@@ -220,15 +178,13 @@ impl BatchBuilder {
         };
         finish(
             cat(&|c| &c.obs),
-            chunks
-                .iter()
-                .flat_map(|(_, c)| c.actions.iter().copied())
-                .collect(),
+            &cat(&|c| &c.actions),
             cat(&|c| &c.logp),
             cat(&|c| &c.advantages),
             cat(&|c| &c.returns),
             cat(&|c| &c.values),
             obs_dim,
+            dist,
             device,
         )
     }
@@ -244,7 +200,7 @@ pub fn build_gae_batch(
     for (k, s) in segments.iter().enumerate() {
         b.push(policy, s, (0, k as u64), cfg, false)?;
     }
-    b.finish(policy.arch().obs_dim, policy.device())
+    b.finish(policy.arch().obs_dim, policy.arch().action, policy.device())
 }
 
 /// Builds the batch of the tutorial's algorithm from one whole episode (`E = 1`, the
@@ -256,22 +212,25 @@ pub fn build_episode_batch(
     cfg: &PpoConfig,
 ) -> Result<Batch, PolicyError> {
     assert_eq!(
-        episode.num_envs, 1,
+        episode.num_envs(),
+        1,
         "the tutorial's batch is one episode of one environment"
     );
     let d = policy.arch().obs_dim;
-    let t_len = episode.num_steps;
-    let mut returns = advantage::discounted_returns(episode.rewards, cfg.discount_factor);
+    let t_len = episode.num_steps();
+    let data = &episode.data;
+    let mut returns = advantage::discounted_returns(data.rewards, cfg.discount_factor);
     advantage::normalize(&mut returns);
-    let advantages = advantage::tutorial_advantages(&returns, episode.behavior_values);
+    let advantages = advantage::tutorial_advantages(&returns, data.behavior_values);
     finish(
-        episode.observations[..t_len * d].to_vec(),
-        episode.actions.iter().map(|&a| a as i64).collect(),
-        episode.behavior_log_probs.to_vec(),
+        data.observations[..t_len * d].to_vec(),
+        data.actions,
+        data.behavior_log_probs.to_vec(),
         advantages,
         returns,
-        episode.behavior_values.to_vec(),
+        data.behavior_values.to_vec(),
         d,
+        policy.arch().action,
         policy.device(),
     )
 }
@@ -279,21 +238,29 @@ pub fn build_episode_batch(
 #[allow(clippy::too_many_arguments)]
 fn finish(
     obs: Vec<f32>,
-    actions: Vec<i64>,
+    actions: &[f32],
     logp: Vec<f32>,
     advantages: Vec<f32>,
     returns: Vec<f32>,
     values: Vec<f32>,
     d: usize,
+    dist: ActionDistribution,
     device: tch::Device,
 ) -> Result<Batch, PolicyError> {
-    let n = actions.len();
+    let n = logp.len();
+    let actions = match dist {
+        ActionDistribution::Categorical { .. } => {
+            let indices: Vec<i64> = actions.iter().map(|&a| a as i64).collect();
+            Tensor::f_from_slice(&indices)?.f_to_device(device)?
+        }
+        ActionDistribution::DiagGaussian { action_dim } => {
+            tensor(actions, device)?.f_view([n as i64, action_dim as i64])?
+        }
+    };
     Ok(Batch {
         explained_variance: explained_variance(&values, &returns),
         obs: tensor(&obs, device)?.f_view([n as i64, d as i64])?,
-        actions: Tensor::f_from_slice(&actions)?
-            .f_to_device(device)?
-            .f_to_kind(Kind::Int64)?,
+        actions,
         behavior_log_probs: tensor(&logp, device)?,
         advantages: tensor(&advantages, device)?,
         returns: tensor(&returns, device)?,

@@ -14,8 +14,7 @@
 //! is random, so it cannot be replayed: with dropout the check is off and the update's
 //! skip of non-finite gradient steps is the remaining guard.
 
-use proxima_policy::sampling::log_softmax;
-use proxima_policy::{HostPolicy, PolicyArch, PolicyError};
+use proxima_policy::{ActionDistribution, HostPolicy, PolicyArch, PolicyError};
 use std::collections::VecDeque;
 
 /// Largest accepted difference between a sent and a recomputed log-probability: float
@@ -23,24 +22,28 @@ use std::collections::VecDeque;
 /// evaluator's, or two CPUs) is below 1e-4 here; a wrong one is off by far more.
 pub const LOG_PROB_TOLERANCE: f32 = 1e-2;
 
-/// Whether every `behavior_log_probs[i]` is the log-softmax of `logits` row `i` at
-/// `actions[i]`, within [`LOG_PROB_TOLERANCE`] (absolute, plus 1e-4 relative for very
-/// unlikely actions). `logits` is `[n * num_actions]`, `actions` and `behavior_log_probs` `[n]`.
+/// Whether every `behavior_log_probs[i]` is the log-probability of `actions` row `i` under
+/// the distribution with parameters `params` row `i`, within [`LOG_PROB_TOLERANCE`]
+/// (absolute, plus 1e-4 relative for very unlikely actions). `params` is
+/// `[n * param_dim]`, `actions` `[n * action_dim]`, `behavior_log_probs` `[n]`. A discrete
+/// action outside the distribution's range fails.
 pub fn log_probs_match(
-    logits: &[f32],
-    num_actions: usize,
+    dist: ActionDistribution,
+    params: &[f32],
     actions: &[f32],
     behavior_log_probs: &[f32],
 ) -> bool {
-    let mut row = vec![0f32; num_actions];
-    logits
-        .chunks_exact(num_actions)
-        .zip(actions.iter().zip(behavior_log_probs))
-        .all(|(l, (&a, &sent))| {
-            log_softmax(l, &mut row);
-            let Some(&own) = row.get(a as usize) else {
-                return false;
-            };
+    let (p, a) = (dist.param_dim(), dist.action_dim());
+    params
+        .chunks_exact(p)
+        .zip(actions.chunks_exact(a).zip(behavior_log_probs))
+        .all(|(row, (action, &sent))| {
+            if let ActionDistribution::Categorical { num_actions } = dist {
+                if !(0.0..num_actions as f32).contains(&action[0]) {
+                    return false;
+                }
+            }
+            let own = dist.log_prob(row, action);
             (sent - own).abs() <= LOG_PROB_TOLERANCE + 1e-4 * own.abs()
         })
 }
@@ -52,7 +55,7 @@ pub struct RecentPolicies {
     /// `(version, policy)`, oldest first; at most `keep` of them.
     kept: VecDeque<(u64, HostPolicy)>,
     keep: usize,
-    logits: Vec<f32>,
+    params: Vec<f32>,
     values: Vec<f32>,
 }
 
@@ -63,7 +66,7 @@ impl RecentPolicies {
             arch: arch.clone(),
             kept: VecDeque::with_capacity(keep + 1),
             keep,
-            logits: Vec::new(),
+            params: Vec::new(),
             values: Vec::new(),
         }
     }
@@ -92,13 +95,18 @@ impl RecentPolicies {
         actions: &[f32],
         behavior_log_probs: &[f32],
     ) -> Option<bool> {
-        let n = actions.len();
-        let a = self.arch.num_actions;
+        let n = behavior_log_probs.len();
+        let dist = self.arch.action;
         let policy = &mut self.kept.iter_mut().find(|(v, _)| *v == version)?.1;
-        self.logits.resize(n * a, 0.0);
+        self.params.resize(n * dist.param_dim(), 0.0);
         self.values.resize(n, 0.0);
-        policy.infer(obs, n, false, &mut self.logits, &mut self.values);
-        Some(log_probs_match(&self.logits, a, actions, behavior_log_probs))
+        policy.infer(obs, n, false, &mut self.params, &mut self.values);
+        Some(log_probs_match(
+            dist,
+            &self.params,
+            actions,
+            behavior_log_probs,
+        ))
     }
 }
 
@@ -109,30 +117,43 @@ mod tests {
     #[test]
     fn log_probs_by_hand() {
         // Logits [0, ln 3]: probabilities 1/4 and 3/4.
+        let c = ActionDistribution::Categorical { num_actions: 2 };
         let logits = [0.0, 3f32.ln()];
         let (lp0, lp1) = (0.25f32.ln(), 0.75f32.ln());
-        assert!(log_probs_match(&logits, 2, &[0.0], &[lp0]));
-        assert!(log_probs_match(&logits, 2, &[1.0], &[lp1]));
-        assert!(log_probs_match(&logits, 2, &[1.0], &[lp1 + 0.005]));
+        assert!(log_probs_match(c, &logits, &[0.0], &[lp0]));
+        assert!(log_probs_match(c, &logits, &[1.0], &[lp1]));
+        assert!(log_probs_match(c, &logits, &[1.0], &[lp1 + 0.005]));
         // The other action's log-prob, an absurd one, one slightly off.
-        assert!(!log_probs_match(&logits, 2, &[1.0], &[lp0]));
-        assert!(!log_probs_match(&logits, 2, &[1.0], &[-1000.0]));
-        assert!(!log_probs_match(&logits, 2, &[1.0], &[-3e38]));
-        assert!(!log_probs_match(&logits, 2, &[1.0], &[lp1 - 0.05]));
+        assert!(!log_probs_match(c, &logits, &[1.0], &[lp0]));
+        assert!(!log_probs_match(c, &logits, &[1.0], &[-1000.0]));
+        assert!(!log_probs_match(c, &logits, &[1.0], &[-3e38]));
+        assert!(!log_probs_match(c, &logits, &[1.0], &[lp1 - 0.05]));
         // An action outside the logits.
-        assert!(!log_probs_match(&logits, 2, &[2.0], &[lp1]));
+        assert!(!log_probs_match(c, &logits, &[2.0], &[lp1]));
+        // Gaussian N(0, 1) at a = 1: -1/2 - ln(2 pi)/2; a positive density log is fine.
+        let g = ActionDistribution::DiagGaussian { action_dim: 1 };
+        let lp = -0.5 - 0.918_938_5;
+        assert!(log_probs_match(g, &[0.0, 0.0], &[1.0], &[lp]));
+        assert!(!log_probs_match(g, &[0.0, 0.0], &[1.0], &[lp + 1.0]));
+        assert!(log_probs_match(
+            g,
+            &[0.0, -3.0],
+            &[0.0],
+            &[3.0 - 0.918_938_5]
+        ));
     }
 
     #[test]
     fn recent_versions_are_replayed_and_old_ones_forgotten() {
         let arch = PolicyArch {
             obs_dim: 2,
-            num_actions: 2,
+            action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
             hidden: 4,
             activation: proxima_policy::Activation::Tanh,
             dropout: 0.0,
             shared_backbone: false,
             init: proxima_policy::InitScheme::Orthogonal,
+            log_std_init: 0.0,
         };
         let mut recent = RecentPolicies::new(&arch, 2);
         let zeros = vec![0f32; arch.num_params()];
@@ -142,8 +163,14 @@ mod tests {
         // Zero weights: equal logits, every action has probability 1/2.
         let half = 0.5f32.ln();
         let obs = [0.3, -0.2, 1.0, 2.0];
-        assert_eq!(recent.matches(3, &obs, &[0.0, 1.0], &[half, half]), Some(true));
-        assert_eq!(recent.matches(2, &obs, &[0.0, 1.0], &[half, -7.0]), Some(false));
+        assert_eq!(
+            recent.matches(3, &obs, &[0.0, 1.0], &[half, half]),
+            Some(true)
+        );
+        assert_eq!(
+            recent.matches(2, &obs, &[0.0, 1.0], &[half, -7.0]),
+            Some(false)
+        );
         assert_eq!(recent.matches(1, &obs, &[0.0, 1.0], &[half, half]), None);
     }
 }

@@ -1,8 +1,9 @@
-//! Evaluation: the greedy policy (dropout off) over N fresh episodes, stepped together.
+//! Evaluation: the greedy policy (dropout off; the most probable action, or the Gaussian's
+//! mean clipped to the action space) over N fresh episodes, stepped together.
 
 use proxima_envs::VecEnv;
-use proxima_policy::sampling;
 use proxima_policy::ActingPolicy;
+use proxima_rollout::ActionStepper;
 use serde::{Deserialize, Serialize};
 
 /// Returns of one evaluation.
@@ -71,24 +72,28 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
     let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
-    let a = policy.arch().num_actions;
+    let dist = policy.arch().action;
+    let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
     let max_return = envs.spec().max_episode_return;
     envs.reset(Some(seed));
     let mut done = vec![false; episodes];
     let mut returns = vec![0f64; episodes];
     let mut remaining = episodes;
     let mut finished_sum = 0.0;
-    let mut logits = vec![0f32; episodes * a];
+    let (p, a) = (dist.param_dim(), dist.action_dim());
+    let mut params = vec![0f32; episodes * p];
     let mut values = vec![0f32; episodes];
-    let mut actions = vec![0i64; episodes];
+    let mut actions = vec![0f32; episodes * a];
     while remaining > 0 {
         policy
-            .act_logits(envs.observations(), episodes, &mut logits, &mut values)
+            .act_params(envs.observations(), episodes, &mut params, &mut values)
             .map_err(|e| e.to_string())?;
-        for (i, act) in actions.iter_mut().enumerate() {
-            *act = sampling::greedy(&logits[i * a..(i + 1) * a]) as i64;
+        for (row, action) in params.chunks_exact(p).zip(actions.chunks_exact_mut(a)) {
+            dist.greedy(row, action);
         }
-        envs.step_discrete(&actions).map_err(|e| e.to_string())?;
+        stepper
+            .step(&mut envs, &actions)
+            .map_err(|e| e.to_string())?;
         for ep in envs.finished_episodes() {
             if !done[ep.env_index] {
                 done[ep.env_index] = true;

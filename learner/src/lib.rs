@@ -7,6 +7,8 @@
 //! - [`network`]: [`Policy`], the network of `proxima_policy` on libtorch, for training.
 //! - [`advantage`]: returns and advantages as pure functions (the tutorial's, and GAE with
 //!   bootstrapping at truncation).
+//! - [`distribution`]: the action distributions (categorical, diagonal Gaussian) in libtorch:
+//!   log-probabilities and entropy of a minibatch.
 //! - [`loss`]: the loss terms (clipped surrogate, entropy, value loss, reductions) and the
 //!   update's diagnostics (approximate KL, clip fraction, explained variance).
 //! - [`optim`]: Adam on the flat parameter buffer, global gradient-norm clipping, the
@@ -35,6 +37,7 @@ pub mod background_eval;
 pub mod batch;
 pub mod behavior_check;
 pub mod checkpoint;
+pub mod distribution;
 pub mod evaluate;
 pub mod in_process;
 pub mod loss;

@@ -128,7 +128,10 @@ fn main() {
             StopReason::Failed(_) => 1,
             _ => 3,
         },
-        Err(e) if e.downcast_ref::<proxima_learner::training::BadDevice>().is_some() => {
+        Err(e)
+            if e.downcast_ref::<proxima_learner::training::BadDevice>()
+                .is_some() =>
+        {
             eprintln!("learner: error: {e}");
             2
         }

@@ -91,9 +91,25 @@ impl Policy {
     }
 
     /// Forward pass. `obs`: `[N, obs_dim]` f32 on the policy's device. Returns the action
-    /// logits `[N, num_actions]` and the state values `[N]`. `train` turns dropout on.
+    /// distribution's parameters `[N, param_dim]` (the logits, or the mean then the log-std
+    /// repeated on every row) and the state values `[N]`. `train` turns dropout on.
     pub fn forward(&self, obs: &Tensor, train: bool) -> (Tensor, Tensor) {
+        let (head, values) = self.forward_head(obs, train);
+        let params = match self.arch.layer_indices().log_std {
+            None => head,
+            Some(i) => {
+                let log_std = self.params[i].unsqueeze(0).expand_as(&head);
+                Tensor::cat(&[head, log_std], 1)
+            }
+        };
+        (params, values)
+    }
+
+    /// The actor head's outputs `[N, head_outputs]` (logits, or the Gaussian's mean) and the
+    /// values `[N]`.
+    pub fn forward_head(&self, obs: &Tensor, train: bool) -> (Tensor, Tensor) {
         let p = &self.params;
+        let idx = self.arch.layer_indices();
         let act = self.arch.activation;
         let drop = self.arch.dropout;
         let hidden = |x: &Tensor, w: &Tensor, b: &Tensor| -> Tensor {
@@ -108,40 +124,37 @@ impl Policy {
                 y
             }
         };
-        if self.arch.shared_backbone {
-            let h = hidden(&hidden(obs, &p[0], &p[1]), &p[2], &p[3]);
-            let logits = h.linear(&p[4], Some(&p[5]));
-            let values = h.linear(&p[6], Some(&p[7])).squeeze_dim(-1);
-            (logits, values)
-        } else {
-            let ha = hidden(&hidden(obs, &p[0], &p[1]), &p[2], &p[3]);
-            let logits = ha.linear(&p[4], Some(&p[5]));
-            let hc = hidden(&hidden(obs, &p[6], &p[7]), &p[8], &p[9]);
-            let values = hc.linear(&p[10], Some(&p[11])).squeeze_dim(-1);
-            (logits, values)
-        }
+        let trunk =
+            |[l1, l2, _]: [usize; 3]| hidden(&hidden(obs, &p[l1], &p[l1 + 1]), &p[l2], &p[l2 + 1]);
+        let head = |h: &Tensor, w: usize| h.linear(&p[w], Some(&p[w + 1]));
+        let ha = trunk(idx.actor);
+        let logits = head(&ha, idx.actor[2]);
+        let hc = if idx.shared() { ha } else { trunk(idx.critic) };
+        let values = head(&hc, idx.critic[2]).squeeze_dim(-1);
+        (logits, values)
     }
 
     /// Inference for acting, on host data: `obs` is `[n * obs_dim]` row-major; writes
-    /// `logits_out` `[n * num_actions]` and `values_out` `[n]`. No autograd graph is built.
+    /// `params_out` `[n * param_dim]` (see [`Policy::forward`]) and `values_out` `[n]`. No
+    /// autograd graph is built.
     pub fn infer_host(
         &self,
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: &mut [f32],
     ) -> Result<(), NetworkError> {
-        let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
+        let (d, a) = (self.arch.obs_dim, self.arch.action.param_dim());
         debug_assert_eq!(obs.len(), n * d);
         let _guard = tch::no_grad_guard();
         let x = Tensor::f_from_slice(&obs[..n * d])?
             .f_view([n as i64, d as i64])?
             .f_to_device(self.device)?;
-        let (logits, values) = self.forward(&x, train);
-        logits
+        let (params, values) = self.forward(&x, train);
+        params
             .f_to_device(Device::Cpu)?
-            .f_copy_data(&mut logits_out[..n * a], n * a)?;
+            .f_copy_data(&mut params_out[..n * a], n * a)?;
         values
             .f_to_device(Device::Cpu)?
             .f_copy_data(&mut values_out[..n], n)?;
@@ -197,6 +210,12 @@ fn init_param(
     view: &mut Tensor,
 ) -> Result<(), NetworkError> {
     let info = &layout[index];
+    if arch.layer_indices().log_std == Some(index) {
+        // Every component starts at the configured log-std (CleanRL: 0, a unit standard
+        // deviation), whatever the weight scheme.
+        let _ = view.f_fill_(arch.log_std_init)?;
+        return Ok(());
+    }
     let is_weight = info.name.ends_with(".weight");
     match arch.init {
         InitScheme::TorchDefault => {
@@ -293,12 +312,13 @@ mod tests {
     fn arch(shared: bool, init: InitScheme) -> PolicyArch {
         PolicyArch {
             obs_dim: 4,
-            num_actions: 2,
+            action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
             hidden: 8,
             activation: Activation::Tanh,
             dropout: 0.0,
             shared_backbone: shared,
             init,
+            log_std_init: 0.0,
         }
     }
 
@@ -415,12 +435,13 @@ mod tests {
         ] {
             let arch = PolicyArch {
                 obs_dim: 4,
-                num_actions: 3,
+                action: proxima_policy::ActionDistribution::Categorical { num_actions: 3 },
                 hidden: 16,
                 activation: act,
                 dropout: 0.0,
                 shared_backbone: shared,
                 init: InitScheme::TorchDefault,
+                log_std_init: 0.0,
             };
             tch::manual_seed(5);
             let torch = Policy::new(&arch, Device::Cpu).unwrap();

@@ -22,6 +22,7 @@ use proxima_protocol::{
     RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher, ValidRollout,
     ValidationContext, ValueBounds, WeightsPublisher, PROTOCOL_VERSION,
 };
+use proxima_rollout::action_shape;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -127,7 +128,6 @@ impl<'a> Learner<'a> {
             updater,
             log,
             obs_dim,
-            num_actions,
             device,
             resumed_version,
             env_spec,
@@ -138,7 +138,7 @@ impl<'a> Learner<'a> {
             run_name: opts.run.clone(),
             env_id: cfg.env_id.clone(),
             obs_dim: obs_dim as u32,
-            num_actions: num_actions as u32,
+            action: action_shape(arch.action),
             policy_json: serde_json::to_string(&arch)?,
             num_params: arch.num_params() as u64,
             num_actors: opts.num_actors,
@@ -160,7 +160,7 @@ impl<'a> Learner<'a> {
         };
         let ctx = ValidationContext {
             layout,
-            num_actions: num_actions as u32,
+            action: action_shape(arch.action),
             num_actors: opts.num_actors,
             current_policy_version: 0,
             learner_start_unix_ms: learner_start,
@@ -263,7 +263,9 @@ impl<'a> Learner<'a> {
             self.keep_actors_informed()?;
         }
         let segments = self.builder.segments();
-        let batch = self.builder.finish(self.obs_dim, self.device)?;
+        let batch =
+            self.builder
+                .finish(self.obs_dim, self.updater.policy.arch().action, self.device)?;
         Ok(Gathered::Batch {
             batch,
             policy_lag: lag_sum as f64 / segments.max(1) as f64,
@@ -301,7 +303,10 @@ impl<'a> Learner<'a> {
                 return Ok(None);
             }
         }
-        let seg = Segment::from_sections(&layout, &sections);
+        let seg = Segment {
+            layout,
+            data: sections,
+        };
         let check_here = self.check_behavior && lag == 0;
         let added = self.builder.push(
             &self.updater.policy,

@@ -31,7 +31,6 @@ pub struct RunStart {
     /// The run log over the run directory's metrics file, with a resumed run's counters.
     pub log: RunLog,
     pub obs_dim: usize,
-    pub num_actions: usize,
     pub device: tch::Device,
     /// The policy version of the checkpoint a resumed run continues from.
     pub resumed_version: Option<u64>,
@@ -48,19 +47,14 @@ pub fn start_run(
     resume: bool,
     quiet: bool,
 ) -> Result<RunStart> {
-    let device = crate::network::usable_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?)
-        .map_err(|e| anyhow::Error::new(BadDevice(e)))?;
+    let device =
+        crate::network::usable_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?)
+            .map_err(|e| anyhow::Error::new(BadDevice(e)))?;
     let env = proxima_envs::make(&cfg.env_id)?;
     let obs_dim = env.spec().observation_space.dim();
-    let num_actions = match env.spec().action_space {
-        proxima_envs::Space::Discrete { n } => n,
-        _ => anyhow::bail!(
-            "{} has a continuous action space; only discrete actions are trained so far",
-            cfg.env_id
-        ),
-    };
+    let action = proxima_rollout::distribution_for(&env.spec().action_space);
     tch::manual_seed(cfg.seed as i64);
-    let policy = Policy::new(&cfg.policy_arch(obs_dim, num_actions), device)?;
+    let policy = Policy::new(&cfg.policy_arch(obs_dim, action), device)?;
     let mut updater = PpoUpdater::new(policy, cfg);
     let mut resumed = None;
     if let Some(dir) = run_dir {
@@ -97,7 +91,6 @@ pub fn start_run(
         updater,
         log,
         obs_dim,
-        num_actions,
         device,
         resumed_version: resumed.map(|l| l.state.policy_version),
         env_spec: env.spec().clone(),
@@ -198,4 +191,3 @@ pub fn training_state(cfg: &PpoConfig, updater: &PpoUpdater, log: &RunLog) -> Tr
         config: cfg.clone(),
     }
 }
-

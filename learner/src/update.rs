@@ -3,9 +3,11 @@
 use crate::analytic::{self, AnalyticGrad, Minibatch};
 use crate::batch::Batch;
 use crate::config::{AdvantageNorm, PpoConfig};
+use crate::distribution;
 use crate::loss;
 use crate::network::Policy;
 use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
+use proxima_policy::ActionDistribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -82,7 +84,7 @@ impl PpoUpdater {
         if cfg.normalize_advantages == AdvantageNorm::Batch && n > 1 {
             advantages = normalized(&advantages);
         }
-        let num_actions = self.policy.arch().num_actions as i64;
+        let dist = self.policy.arch().action;
         let mut order: Vec<i64> = (0..n as i64).collect();
         // Sums over gradient steps of [policy loss, value loss, entropy, approx KL, clip fraction].
         let mut sums = Tensor::zeros([5], (Kind::Float, self.policy.device()));
@@ -123,10 +125,18 @@ impl PpoUpdater {
                 let std = a.std_dim(1, true, true);
                 epoch_data[5] = ((a - mean) / (std + 1e-8)).view([n as i64]);
             }
-            let onehot = epoch_data[1].one_hot(num_actions).to_kind(Kind::Float);
+            // The closed form reads categorical actions one-hot.
+            let onehot = match (dist, &self.analytic) {
+                (ActionDistribution::Categorical { num_actions }, Some(_)) => Some(
+                    epoch_data[1]
+                        .one_hot(num_actions as i64)
+                        .to_kind(Kind::Float),
+                ),
+                _ => None,
+            };
             let split = |t: &Tensor| t.split(mb as i64, 0).into_iter();
             let mut parts = epoch_data.each_ref().map(split);
-            let mut onehot_parts = split(&onehot);
+            let mut onehot_parts = onehot.as_ref().map(split);
             let mut epoch_kl = 0.0;
             let mut epoch_steps = 0;
             while let Some(obs) = parts[0].next() {
@@ -138,7 +148,9 @@ impl PpoUpdater {
                     returns: next(3),
                     old_values: next(4),
                     advantages: next(5),
-                    actions_onehot: onehot_parts.next().expect("split alike"),
+                    actions_onehot: onehot_parts
+                        .as_mut()
+                        .map(|p| p.next().expect("split alike")),
                 };
                 if cfg.normalize_advantages == AdvantageNorm::Minibatch
                     && !whole_minibatches
@@ -208,15 +220,16 @@ pub fn autograd_loss_and_grad(
     cfg: &PpoConfig,
     measure: bool,
 ) -> (Tensor, Option<Tensor>) {
-    let (logits, values) = policy.forward(&mb.obs, true);
+    let dist = policy.arch().action;
+    let (params, values) = policy.forward(&mb.obs, true);
     // Without an entropy bonus the entropy stays out of the graph (it is only a diagnostic
     // then).
     let with_entropy = cfg.entropy_coefficient > 0.0;
     let (new_logp, entropy) = if with_entropy || measure {
-        let (lp, ent) = loss::log_prob_and_entropy(&logits, &mb.actions);
+        let (lp, ent) = distribution::log_prob_and_entropy(dist, &params, &mb.actions);
         (lp, Some(if with_entropy { ent } else { ent.detach() }))
     } else {
-        (loss::log_prob(&logits, &mb.actions), None)
+        (distribution::log_prob(dist, &params, &mb.actions), None)
     };
     let log_ratio = &new_logp - &mb.behavior_log_probs;
     let ratio = log_ratio.exp();

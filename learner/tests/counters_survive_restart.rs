@@ -17,7 +17,11 @@ fn a_resumed_learner_continues_every_counter() {
     for _ in 0..3 {
         first.log.counters.rejections.record(Rejection::NonFinite);
     }
-    first.log.counters.rejections.record(Rejection::BehaviorMismatch);
+    first
+        .log
+        .counters
+        .rejections
+        .record(Rejection::BehaviorMismatch);
     first.log.counters.stale_rollouts = 7;
     first.log.counters.skipped_gradient_steps = 2;
     checkpoint::save(

@@ -50,14 +50,92 @@ impl std::str::FromStr for InitScheme {
     }
 }
 
+/// What turns the actor head's outputs into actions: the action distribution, chosen by
+/// the environment's action space. Its math on the host is in [`crate::distribution`]; the
+/// learner has the same in libtorch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ActionDistribution {
+    /// `Categorical(softmax(logits))` over `num_actions` actions (a Gymnasium `Discrete(n)`):
+    /// the head outputs the logits.
+    Categorical { num_actions: usize },
+    /// A diagonal Gaussian over `action_dim` components (a Gymnasium `Box`): the head
+    /// outputs the mean, the log standard deviation is a parameter of its own that does not
+    /// depend on the observation (CleanRL's and Stable-Baselines3's default).
+    DiagGaussian { action_dim: usize },
+}
+
+impl ActionDistribution {
+    /// Outputs of the actor head: logits, or the mean.
+    pub fn head_outputs(&self) -> usize {
+        match *self {
+            Self::Categorical { num_actions } => num_actions,
+            Self::DiagGaussian { action_dim } => action_dim,
+        }
+    }
+
+    /// Length of one row of distribution parameters, what a forward pass gives per
+    /// observation: the logits, or the mean followed by the log-std.
+    pub fn param_dim(&self) -> usize {
+        match *self {
+            Self::Categorical { num_actions } => num_actions,
+            Self::DiagGaussian { action_dim } => 2 * action_dim,
+        }
+    }
+
+    /// Values one action takes in a flat buffer: 1 (the index, as f32) or `action_dim`.
+    pub fn action_dim(&self) -> usize {
+        match *self {
+            Self::Categorical { .. } => 1,
+            Self::DiagGaussian { action_dim } => action_dim,
+        }
+    }
+
+    /// Whether actions are discrete indices.
+    pub fn is_discrete(&self) -> bool {
+        matches!(self, Self::Categorical { .. })
+    }
+}
+
+impl std::fmt::Display for ActionDistribution {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Categorical { num_actions } => {
+                write!(f, "categorical over {num_actions} actions")
+            }
+            Self::DiagGaussian { action_dim } => {
+                write!(f, "diagonal Gaussian over {action_dim} dimensions")
+            }
+        }
+    }
+}
+
+/// Where each linear layer's weight sits in [`PolicyArch::layout`] (its bias is the next
+/// entry): hidden layer 1, hidden layer 2 and the head of the actor and of the critic. With
+/// a shared backbone both trunks name the same two hidden layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerIndices {
+    pub actor: [usize; 3],
+    pub critic: [usize; 3],
+    /// The Gaussian's log-std parameter, `[action_dim]` (none for a categorical policy).
+    pub log_std: Option<usize>,
+}
+
+impl LayerIndices {
+    /// Whether the actor and the critic share their hidden layers.
+    pub fn shared(&self) -> bool {
+        self.actor[0] == self.critic[0]
+    }
+}
+
 /// Everything needed to build the network; travels in the run spec as JSON and is saved
 /// beside every checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyArch {
     /// Length of one observation.
     pub obs_dim: usize,
-    /// Number of discrete actions (logits per observation).
-    pub num_actions: usize,
+    /// The action distribution (and so the actor head's width).
+    pub action: ActionDistribution,
     /// Width of both hidden layers.
     pub hidden: usize,
     pub activation: Activation,
@@ -66,6 +144,9 @@ pub struct PolicyArch {
     /// One backbone with a policy head and a value head, instead of two separate networks.
     pub shared_backbone: bool,
     pub init: InitScheme,
+    /// Initial value of every component of the Gaussian's log-std (unused when categorical).
+    #[serde(default)]
+    pub log_std_init: f64,
 }
 
 /// One parameter tensor inside the flat buffer.
@@ -87,9 +168,9 @@ impl PolicyArch {
     ///
     /// separate networks: `actor.layer{1,2,3}.{weight,bias}` then `critic.layer{1,2,3}.{weight,bias}`;
     /// shared backbone: `backbone.layer{1,2}.{weight,bias}`, `actor_head.{weight,bias}`,
-    /// `critic_head.{weight,bias}`.
+    /// `critic_head.{weight,bias}`; a Gaussian policy then has `log_std` `[action_dim]` last.
     pub fn layout(&self) -> Vec<ParamInfo> {
-        let (i, h, a) = (self.obs_dim, self.hidden, self.num_actions);
+        let (i, h, a) = (self.obs_dim, self.hidden, self.action.head_outputs());
         let mut shapes: Vec<(String, Vec<usize>)> = Vec::new();
         let mut linear = |prefix: &str, out: usize, inp: usize| {
             shapes.push((format!("{prefix}.weight"), vec![out, inp]));
@@ -108,6 +189,9 @@ impl PolicyArch {
             linear("critic.layer2", h, h);
             linear("critic.layer3", 1, h);
         }
+        if let ActionDistribution::DiagGaussian { action_dim } = self.action {
+            shapes.push(("log_std".into(), vec![action_dim]));
+        }
         let mut offset = 0;
         shapes
             .into_iter()
@@ -125,6 +209,20 @@ impl PolicyArch {
             .collect()
     }
 
+    /// The position of each layer in [`PolicyArch::layout`], the one place that knows it.
+    pub fn layer_indices(&self) -> LayerIndices {
+        let (actor, critic) = if self.shared_backbone {
+            ([0, 2, 4], [0, 2, 6])
+        } else {
+            ([0, 2, 4], [6, 8, 10])
+        };
+        LayerIndices {
+            actor,
+            critic,
+            log_std: (!self.action.is_discrete()).then_some(critic[2] + 2),
+        }
+    }
+
     /// Total number of parameters (length of the flat buffer).
     pub fn num_params(&self) -> usize {
         self.layout().iter().map(|p| p.len).sum()
@@ -132,10 +230,24 @@ impl PolicyArch {
 
     /// Checks that the options make sense, with a message naming the bad value.
     pub fn validate(&self) -> Result<(), String> {
-        if self.obs_dim == 0 || self.num_actions < 2 {
+        if self.obs_dim == 0 {
+            return Err("policy needs obs_dim >= 1 (got 0)".into());
+        }
+        match self.action {
+            ActionDistribution::Categorical { num_actions } if num_actions < 2 => {
+                return Err(format!(
+                    "a categorical policy needs num_actions >= 2 (got {num_actions})"
+                ))
+            }
+            ActionDistribution::DiagGaussian { action_dim: 0 } => {
+                return Err("a Gaussian policy needs action_dim >= 1 (got 0)".into())
+            }
+            _ => {}
+        }
+        if !self.log_std_init.is_finite() {
             return Err(format!(
-                "policy needs obs_dim >= 1 and num_actions >= 2 (got {} and {})",
-                self.obs_dim, self.num_actions
+                "log_std_init must be finite, got {}",
+                self.log_std_init
             ));
         }
         if self.hidden == 0 || self.hidden > 65_536 {
@@ -158,13 +270,47 @@ mod tests {
     fn arch(shared: bool) -> PolicyArch {
         PolicyArch {
             obs_dim: 4,
-            num_actions: 2,
+            action: ActionDistribution::Categorical { num_actions: 2 },
             hidden: 64,
             activation: Activation::Relu,
             dropout: 0.2,
             shared_backbone: shared,
             init: InitScheme::TorchDefault,
+            log_std_init: 0.0,
         }
+    }
+
+    #[test]
+    fn gaussian_layout_ends_with_the_log_std() {
+        let mut a = arch(false);
+        a.action = ActionDistribution::DiagGaussian { action_dim: 3 };
+        // actor head 64*3+3 instead of 64*2+2: one more output; then log_std [3].
+        assert_eq!(a.num_params(), 4610 + 65 + 4545 + 3);
+        let l = a.layout();
+        let idx = a.layer_indices();
+        assert_eq!(idx.log_std, Some(12));
+        assert_eq!(l[12].name, "log_std");
+        assert_eq!(l[12].shape, vec![3]);
+        assert_eq!(l[idx.actor[2]].shape, vec![3, 64]);
+        assert_eq!(l[idx.critic[2]].name, "critic.layer3.weight");
+        let shared = PolicyArch {
+            shared_backbone: true,
+            ..a
+        };
+        let idx = shared.layer_indices();
+        assert!(idx.shared());
+        assert_eq!(shared.layout()[idx.log_std.unwrap()].name, "log_std");
+        assert_eq!(shared.layout()[idx.critic[2]].name, "critic_head.weight");
+    }
+
+    #[test]
+    fn distribution_sizes() {
+        let c = ActionDistribution::Categorical { num_actions: 3 };
+        assert_eq!((c.head_outputs(), c.param_dim(), c.action_dim()), (3, 3, 1));
+        let g = ActionDistribution::DiagGaussian { action_dim: 2 };
+        assert_eq!((g.head_outputs(), g.param_dim(), g.action_dim()), (2, 4, 2));
+        let json = serde_json::to_string(&g).unwrap();
+        assert_eq!(json, r#"{"kind":"diag_gaussian","action_dim":2}"#);
     }
 
     #[test]

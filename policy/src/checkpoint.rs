@@ -173,12 +173,13 @@ mod tests {
     fn policy_files_round_trip() {
         let arch = PolicyArch {
             obs_dim: 4,
-            num_actions: 2,
+            action: crate::ActionDistribution::Categorical { num_actions: 2 },
             hidden: 3,
             activation: Activation::Relu,
             dropout: 0.2,
             shared_backbone: false,
             init: InitScheme::TorchDefault,
+            log_std_init: 0.0,
         };
         let flat: Vec<f32> = (0..arch.num_params())
             .map(|i| i as f32 * 0.5 - 3.0)

@@ -152,9 +152,13 @@ fn activate(a: Activation, xs: &mut [f32]) {
 #[derive(Clone, Debug)]
 pub struct HostPolicy {
     arch: PolicyArch,
-    /// Separate nets: actor layers 0..3 then critic layers 3..6. Shared backbone: layers
-    /// 0..2, then the policy head (2) and the value head (3).
+    /// The linear layers in layout order (layer k holds layout entries 2k and 2k + 1).
     layers: Vec<Dense>,
+    /// Layer numbers in `layers` of the actor's and the critic's hidden layers and heads.
+    actor: [usize; 3],
+    critic: [usize; 3],
+    /// `[action_dim]` the Gaussian's log-std (empty for a categorical policy).
+    log_std: Vec<f32>,
     h1: Vec<f32>,
     h2: Vec<f32>,
     /// Dropout masks drawn per call when acting in training mode (the tutorial's way).
@@ -165,7 +169,7 @@ impl HostPolicy {
     /// A network of `arch` with all parameters zero; [`HostPolicy::load_flat`] fills it.
     pub fn new(arch: &PolicyArch) -> Result<Self, PolicyError> {
         arch.validate().map_err(PolicyError::BadArch)?;
-        let (i, h, a) = (arch.obs_dim, arch.hidden, arch.num_actions);
+        let (i, h, a) = (arch.obs_dim, arch.hidden, arch.action.head_outputs());
         let layers = if arch.shared_backbone {
             vec![
                 Dense::new(i, h),
@@ -183,9 +187,13 @@ impl HostPolicy {
                 Dense::new(h, 1),
             ]
         };
+        let idx = arch.layer_indices();
         Ok(Self {
             arch: arch.clone(),
             layers,
+            actor: idx.actor.map(|w| w / 2),
+            critic: idx.critic.map(|w| w / 2),
+            log_std: vec![0.0; arch.action.head_outputs() * !arch.action.is_discrete() as usize],
             h1: vec![0.0; h],
             h2: vec![0.0; h],
             dropout_rng: 0x9E37_79B9_7F4A_7C15,
@@ -200,7 +208,8 @@ impl HostPolicy {
         self.layers
             .iter()
             .map(|l| l.weight.len() + l.bias.len())
-            .sum()
+            .sum::<usize>()
+            + self.log_std.len()
     }
 
     /// Loads the flat parameter buffer (layout order, as broadcast by the learner).
@@ -222,6 +231,11 @@ impl HostPolicy {
                 &flat[w.offset..w.offset + w.len],
                 &flat[b.offset..b.offset + b.len],
             );
+        }
+        if let Some(i) = self.arch.layer_indices().log_std {
+            let p = &layout[i];
+            self.log_std
+                .copy_from_slice(&flat[p.offset..p.offset + p.len]);
         }
         Ok(())
     }
@@ -268,24 +282,25 @@ impl HostPolicy {
         }
     }
 
-    /// Forward pass on `n` observations `obs` (`[n * obs_dim]`): action logits into
-    /// `logits_out` (`[n * num_actions]`) and state values into `values_out` (`[n]`).
-    /// `train` applies dropout (acting as the tutorial does, in training mode).
+    /// Forward pass on `n` observations `obs` (`[n * obs_dim]`): the action distribution's
+    /// parameters into `params_out` (`[n * param_dim]`: logits, or mean then log-std) and
+    /// state values into `values_out` (`[n]`). `train` applies dropout (acting as the
+    /// tutorial does, in training mode).
     pub fn infer(
         &mut self,
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: &mut [f32],
     ) {
-        self.dispatch(obs, n, train, logits_out, Some(values_out));
+        self.dispatch(obs, n, train, params_out, Some(values_out));
     }
 
-    /// The action logits alone of `n` observations, without dropout: the critic is not
-    /// evaluated (greedy evaluation needs no values).
-    pub fn infer_logits(&mut self, obs: &[f32], n: usize, logits_out: &mut [f32]) {
-        self.dispatch(obs, n, false, logits_out, None);
+    /// The distribution parameters alone of `n` observations, without dropout: the critic
+    /// is not evaluated (greedy evaluation needs no values).
+    pub fn infer_params(&mut self, obs: &[f32], n: usize, params_out: &mut [f32]) {
+        self.dispatch(obs, n, false, params_out, None);
     }
 
     fn dispatch(
@@ -293,17 +308,17 @@ impl HostPolicy {
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: Option<&mut [f32]>,
     ) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU has the features the function is compiled for.
-            unsafe { self.infer_avx2(obs, n, train, logits_out, values_out) };
+            unsafe { self.infer_avx2(obs, n, train, params_out, values_out) };
             return;
         }
-        self.infer_portable(obs, n, train, logits_out, values_out);
+        self.infer_portable(obs, n, train, params_out, values_out);
     }
 
     /// [`Self::infer`] compiled for AVX2 (8 floats per instruction instead of SSE's 4).
@@ -314,10 +329,10 @@ impl HostPolicy {
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: Option<&mut [f32]>,
     ) {
-        self.infer_portable(obs, n, train, logits_out, values_out);
+        self.infer_portable(obs, n, train, params_out, values_out);
     }
 
     /// Without `values_out` the critic is skipped (evaluation needs only the logits).
@@ -327,25 +342,29 @@ impl HostPolicy {
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         mut values_out: Option<&mut [f32]>,
     ) {
-        let (d, a) = (self.arch.obs_dim, self.arch.num_actions);
+        let (d, p, h) = (
+            self.arch.obs_dim,
+            self.arch.action.param_dim(),
+            self.arch.action.head_outputs(),
+        );
+        let shared = self.actor[0] == self.critic[0];
         let mut value = [0f32; 1];
         for r in 0..n {
             let x = &obs[r * d..(r + 1) * d];
-            let logits = &mut logits_out[r * a..(r + 1) * a];
-            self.trunk(0, x, train);
-            self.layers[2].forward(&self.h2, logits);
+            let params = &mut params_out[r * p..(r + 1) * p];
+            self.trunk(self.actor[0], x, train);
+            self.layers[self.actor[2]].forward(&self.h2, &mut params[..h]);
+            params[h..].copy_from_slice(&self.log_std);
             let Some(values) = values_out.as_deref_mut() else {
                 continue;
             };
-            if self.arch.shared_backbone {
-                self.layers[3].forward(&self.h2, &mut value);
-            } else {
-                self.trunk(3, x, train);
-                self.layers[5].forward(&self.h2, &mut value);
+            if !shared {
+                self.trunk(self.critic[0], x, train);
             }
+            self.layers[self.critic[2]].forward(&self.h2, &mut value);
             values[r] = value[0];
         }
     }
@@ -361,21 +380,21 @@ pub trait ActingPolicy {
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: &mut [f32],
     ) -> Result<(), PolicyError>;
 
     /// The action logits alone, without dropout (for greedy evaluation). By default through
     /// [`ActingPolicy::act`] with `scratch_values` as the values' destination; the host
     /// evaluator skips the critic.
-    fn act_logits(
+    fn act_params(
         &mut self,
         obs: &[f32],
         n: usize,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         scratch_values: &mut [f32],
     ) -> Result<(), PolicyError> {
-        self.act(obs, n, false, logits_out, scratch_values)
+        self.act(obs, n, false, params_out, scratch_values)
     }
 }
 
@@ -388,20 +407,20 @@ impl ActingPolicy for HostPolicy {
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: &mut [f32],
     ) -> Result<(), PolicyError> {
-        self.infer(obs, n, train, logits_out, values_out);
+        self.infer(obs, n, train, params_out, values_out);
         Ok(())
     }
-    fn act_logits(
+    fn act_params(
         &mut self,
         obs: &[f32],
         n: usize,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         _scratch_values: &mut [f32],
     ) -> Result<(), PolicyError> {
-        self.infer_logits(obs, n, logits_out);
+        self.infer_params(obs, n, params_out);
         Ok(())
     }
 }
@@ -417,19 +436,19 @@ impl<T: ActingPolicy + ?Sized> ActingPolicy for &mut T {
         obs: &[f32],
         n: usize,
         train: bool,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         values_out: &mut [f32],
     ) -> Result<(), PolicyError> {
-        (**self).act(obs, n, train, logits_out, values_out)
+        (**self).act(obs, n, train, params_out, values_out)
     }
-    fn act_logits(
+    fn act_params(
         &mut self,
         obs: &[f32],
         n: usize,
-        logits_out: &mut [f32],
+        params_out: &mut [f32],
         scratch_values: &mut [f32],
     ) -> Result<(), PolicyError> {
-        (**self).act_logits(obs, n, logits_out, scratch_values)
+        (**self).act_params(obs, n, params_out, scratch_values)
     }
 }
 
@@ -458,12 +477,13 @@ mod tests {
             for activation in [Activation::Tanh, Activation::Relu] {
                 let arch = PolicyArch {
                     obs_dim: 4,
-                    num_actions: 3,
+                    action: crate::ActionDistribution::Categorical { num_actions: 3 },
                     hidden: 64,
                     activation,
                     dropout: 0.0,
                     shared_backbone,
                     init: InitScheme::TorchDefault,
+                    log_std_init: 0.0,
                 };
                 let mut host = HostPolicy::new(&arch).unwrap();
                 let flat: Vec<f32> = (0..arch.num_params())
@@ -481,7 +501,7 @@ mod tests {
                     assert_eq!(values[r], v[0], "row {r}");
                 }
                 let mut only = vec![0f32; n * 3];
-                host.infer_logits(&obs, n, &mut only);
+                host.infer_params(&obs, n, &mut only);
                 assert_eq!(only, logits);
                 assert!(values.iter().any(|v| *v != 0.0));
             }
@@ -493,12 +513,13 @@ mod tests {
     fn acting_with_dropout_changes_the_outputs_and_is_seeded() {
         let arch = PolicyArch {
             obs_dim: 4,
-            num_actions: 2,
+            action: crate::ActionDistribution::Categorical { num_actions: 2 },
             hidden: 64,
             activation: Activation::Relu,
             dropout: 0.5,
             shared_backbone: false,
             init: InitScheme::TorchDefault,
+            log_std_init: 0.0,
         };
         let mut host = HostPolicy::new(&arch).unwrap();
         let flat: Vec<f32> = (0..arch.num_params())

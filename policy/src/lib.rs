@@ -5,21 +5,23 @@
 //!
 //! # Layout
 //! - [`error`]: [`PolicyError`].
-//! - [`arch`]: [`PolicyArch`], the architecture options (hidden size, activation, dropout,
-//!   shared backbone, initialisation) and the fixed parameter order ([`ParamInfo`]).
+//! - [`arch`]: [`PolicyArch`], the architecture options (action distribution, hidden size,
+//!   activation, dropout, shared backbone, initialisation), the fixed parameter order
+//!   ([`ParamInfo`]) and where each layer sits in it ([`LayerIndices`]).
 //! - [`host`]: [`HostPolicy`], the same network evaluated in plain Rust for acting (no
 //!   libtorch in actor processes), and [`host::ActingPolicy`], what a collector acts with.
-//! - [`sampling`]: categorical sampling, log-probabilities, entropy and greedy actions on host
-//!   slices (what an actor needs per step, without extra libtorch calls).
+//! - [`distribution`]: the action distributions ([`ActionDistribution`]: categorical,
+//!   diagonal Gaussian) on host slices: sampling, log-probabilities, entropy, greedy actions
+//!   (what an actor needs per step, without extra libtorch calls).
 //! - [`checkpoint`]: the policy as `safetensors` plus a JSON description of the architecture,
 //!   written atomically.
 
 pub mod arch;
 pub mod checkpoint;
+pub mod distribution;
 pub mod error;
 pub mod host;
-pub mod sampling;
 
-pub use arch::{Activation, InitScheme, ParamInfo, PolicyArch};
+pub use arch::{ActionDistribution, Activation, InitScheme, LayerIndices, ParamInfo, PolicyArch};
 pub use error::PolicyError;
 pub use host::{ActingPolicy, HostPolicy};

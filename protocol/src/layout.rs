@@ -1,13 +1,17 @@
 //! [`RolloutLayout`]: where each section of a rollout lives in the flat f32 payload.
 //!
+//! One rollout is T steps of E environments. The table below is written once, in the
+//! [`rollout_sections!`] invocation of this file, which defines the section views, their
+//! ranges and the splitting of a payload from it.
+//!
 //! One rollout is T steps of E environments. The payload is one `[f32]` with these sections,
 //! in this order, each row-major `[t][env]` (and `[t][env][obs]` for observations):
 //!
 //! | section | length | content |
 //! |---|---|---|
 //! | observations | (T + 1) · E · obs_dim | observation before step t; row T is the bootstrap observation after the last step |
-//! | actions | T · E | discrete action index, as f32 |
-//! | behavior_log_probs | T · E | log π_behavior(a_t \| o_t), ≤ 0 |
+//! | actions | T · E · action_dim | the action of step t: a discrete action's index as f32 (action_dim 1), or a continuous action's components as sampled (before any clipping to the action space) |
+//! | behavior_log_probs | T · E | log π_behavior(a_t \| o_t): ≤ 0 for a discrete action; a Gaussian density's log, which can be positive |
 //! | behavior_values | T · E | V_behavior(o_t) |
 //! | rewards | T · E | reward of step t |
 //! | terminated | T · E | 1.0 if the episode ended in a terminal state at step t, else 0.0 |
@@ -29,89 +33,153 @@ use crate::error::ProtocolError;
 /// Largest rollout payload, in f32 elements (2^28 = 1 GiB), at the maximum episode count.
 pub const MAX_ROLLOUT_FLOATS: usize = 1 << 28;
 
-/// Shape of one rollout: T steps × E environments × obs_dim. Built only by
-/// [`RolloutLayout::new`], so every length computed from it fits comfortably in `usize`.
+/// Shape of one rollout: T steps × E environments, obs_dim values per observation and
+/// action_dim per action. Built only by [`RolloutLayout::new`], so every length computed
+/// from it fits comfortably in `usize`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct RolloutLayout {
     num_steps: u32,
     num_envs: u32,
     obs_dim: u32,
+    action_dim: u32,
 }
 
-/// Borrowed read-only views of the sections of one rollout payload (lengths as in the
-/// [module table](self)).
-#[derive(Debug, Clone, Copy)]
-pub struct RolloutSections<'a> {
-    /// `[(T + 1) * E * obs_dim]`; row T is the bootstrap observation.
-    pub observations: &'a [f32],
-    /// `[T * E]` action indices.
-    pub actions: &'a [f32],
-    /// `[T * E]` behavior log-probabilities of the actions.
-    pub behavior_log_probs: &'a [f32],
-    /// `[T * E]` behavior value estimates.
-    pub behavior_values: &'a [f32],
-    /// `[T * E]` rewards.
-    pub rewards: &'a [f32],
-    /// `[T * E]` 0.0 / 1.0.
-    pub terminated: &'a [f32],
-    /// `[T * E]` 0.0 / 1.0.
-    pub truncated: &'a [f32],
-    /// `[T * E * obs_dim]` last observation of an episode that ended at that step, else zeros.
-    pub final_observations: &'a [f32],
-    /// `[num_episodes]` returns of the episodes that finished (first part of a `[T * E]`
-    /// capacity).
-    pub episode_returns: &'a [f32],
-    /// `[num_episodes]` lengths (steps) of the episodes that finished.
-    pub episode_lengths: &'a [f32],
+/// How long a section is, in terms of the layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SectionSize {
+    /// `(T + 1) · E · obs_dim`: one observation per step plus the bootstrap row.
+    Observations,
+    /// `T · E · action_dim`.
+    Actions,
+    /// `T · E`: one value per step.
+    Steps,
+    /// `T · E · obs_dim`: one observation per step.
+    StepObservations,
+    /// `T · E` capacity, of which a view shows the first `num_episodes`.
+    Episodes,
 }
 
-/// Mutable views of the sections of one rollout payload, written in place in shared memory
-/// (same fields and lengths as [`RolloutSections`]).
-#[derive(Debug)]
-pub struct RolloutSectionsMut<'a> {
+/// Defines the sections once: the borrowed views [`RolloutSections`] and
+/// [`RolloutSectionsMut`], [`SECTIONS`], a range method per section and the two ways of
+/// splitting a payload, all in payload order.
+macro_rules! rollout_sections {
+    ($( $(#[doc = $doc:literal])+ $name:ident : $size:ident ),+ $(,)?) => {
+        /// Borrowed read-only views of the sections of one rollout payload (lengths as in
+        /// the [module table](self); the episode sections cut to `num_episodes`).
+        #[derive(Debug, Clone, Copy, Default)]
+        pub struct RolloutSections<'a> {
+            $( $(#[doc = $doc])+ pub $name: &'a [f32], )+
+        }
+
+        /// Mutable views of the sections of one rollout payload, written in place in
+        /// shared memory (same fields and lengths as [`RolloutSections`]).
+        #[derive(Debug, Default)]
+        pub struct RolloutSectionsMut<'a> {
+            $( $(#[doc = $doc])+ pub $name: &'a mut [f32], )+
+        }
+
+        /// Every section's name and size, in payload order.
+        pub const SECTIONS: &[(&str, SectionSize)] = &[$( (stringify!($name), SectionSize::$size) ),+];
+
+        impl RolloutLayout {
+            $(
+                #[doc = concat!("Range of `", stringify!($name), "` in the payload (its whole capacity).")]
+                pub fn $name(&self) -> Range<usize> {
+                    self.range_of(stringify!($name))
+                }
+            )+
+
+            /// Splits a payload into its sections, the episode sections cut to their first
+            /// `num_episodes` entries; `None` unless `payload.len() == self.payload_len()`
+            /// and `num_episodes <= T * E`.
+            pub fn split<'a>(&self, payload: &'a [f32], num_episodes: u32) -> Option<RolloutSections<'a>> {
+                if payload.len() != self.payload_len() || num_episodes > self.max_episodes() {
+                    return None;
+                }
+                let rest = payload;
+                $(
+                    let (section, rest) = rest.split_at(self.section_len(SectionSize::$size));
+                    let $name = self.view(SectionSize::$size, section, num_episodes);
+                )+
+                debug_assert!(rest.is_empty());
+                Some(RolloutSections { $($name),+ })
+            }
+
+            /// Mutable counterpart of [`RolloutLayout::split`] (episode sections cut to
+            /// `num_episodes`; pass [`RolloutLayout::max_episodes`] for their whole capacity).
+            pub fn split_mut<'a>(&self, payload: &'a mut [f32], num_episodes: u32) -> Option<RolloutSectionsMut<'a>> {
+                if payload.len() != self.payload_len() || num_episodes > self.max_episodes() {
+                    return None;
+                }
+                let rest = payload;
+                $(
+                    let (section, rest) = rest.split_at_mut(self.section_len(SectionSize::$size));
+                    let $name = match SectionSize::$size {
+                        SectionSize::Episodes => &mut section[..num_episodes as usize],
+                        _ => section,
+                    };
+                )+
+                debug_assert!(rest.is_empty());
+                Some(RolloutSectionsMut { $($name),+ })
+            }
+        }
+    };
+}
+
+rollout_sections! {
     /// `[(T + 1) * E * obs_dim]`; row T is the bootstrap observation.
-    pub observations: &'a mut [f32],
-    /// `[T * E]` action indices.
-    pub actions: &'a mut [f32],
-    /// `[T * E]` behavior log-probabilities of the actions.
-    pub behavior_log_probs: &'a mut [f32],
+    observations: Observations,
+    /// `[T * E * action_dim]` the actions (discrete: indices as f32).
+    actions: Actions,
+    /// `[T * E]` behavior log-probabilities (densities) of the actions.
+    behavior_log_probs: Steps,
     /// `[T * E]` behavior value estimates.
-    pub behavior_values: &'a mut [f32],
+    behavior_values: Steps,
     /// `[T * E]` rewards.
-    pub rewards: &'a mut [f32],
+    rewards: Steps,
     /// `[T * E]` 0.0 / 1.0.
-    pub terminated: &'a mut [f32],
+    terminated: Steps,
     /// `[T * E]` 0.0 / 1.0.
-    pub truncated: &'a mut [f32],
+    truncated: Steps,
     /// `[T * E * obs_dim]` last observation of an episode that ended at that step, else zeros.
-    pub final_observations: &'a mut [f32],
+    final_observations: StepObservations,
     /// `[num_episodes]` returns of the episodes that finished (first part of a `[T * E]`
     /// capacity).
-    pub episode_returns: &'a mut [f32],
+    episode_returns: Episodes,
     /// `[num_episodes]` lengths (steps) of the episodes that finished.
-    pub episode_lengths: &'a mut [f32],
+    episode_lengths: Episodes,
 }
 
 impl RolloutLayout {
-    /// A layout of `num_steps` (T) × `num_envs` (E) × `obs_dim`. Each must be at least 1, T·E
-    /// must fit `u32`, and the payload at the maximum episode count (T·E) at most
-    /// [`MAX_ROLLOUT_FLOATS`].
-    pub fn new(num_steps: u32, num_envs: u32, obs_dim: u32) -> Result<Self, ProtocolError> {
+    /// A layout of `num_steps` (T) × `num_envs` (E), `obs_dim` values per observation and
+    /// `action_dim` per action. Each must be at least 1, T·E must fit `u32`, and the payload
+    /// at the maximum episode count (T·E) at most [`MAX_ROLLOUT_FLOATS`].
+    pub fn new(
+        num_steps: u32,
+        num_envs: u32,
+        obs_dim: u32,
+        action_dim: u32,
+    ) -> Result<Self, ProtocolError> {
         let bad = |problem: String| ProtocolError::BadLayout {
             num_steps,
             num_envs,
             obs_dim,
             problem,
         };
-        if num_steps == 0 || num_envs == 0 || obs_dim == 0 {
+        if num_steps == 0 || num_envs == 0 || obs_dim == 0 || action_dim == 0 {
             return Err(bad("every dimension must be at least 1".into()));
         }
         if num_steps.checked_mul(num_envs).is_none() {
             return Err(bad("T * E does not fit u32".into()));
         }
         // All in u128: cannot overflow for u32 inputs.
-        let (t, e, d) = (num_steps as u128, num_envs as u128, obs_dim as u128);
-        let max = (t + 1) * e * d + 6 * t * e + t * e * d + 2 * t * e;
+        let (t, e, d, a) = (
+            num_steps as u128,
+            num_envs as u128,
+            obs_dim as u128,
+            action_dim as u128,
+        );
+        let max = (t + 1) * e * d + t * e * a + 5 * t * e + t * e * d + 2 * t * e;
         if max > MAX_ROLLOUT_FLOATS as u128 {
             return Err(bad(format!(
                 "{max} f32 at the maximum episode count exceed {MAX_ROLLOUT_FLOATS}"
@@ -121,6 +189,7 @@ impl RolloutLayout {
             num_steps,
             num_envs,
             obs_dim,
+            action_dim,
         })
     }
 
@@ -139,6 +208,11 @@ impl RolloutLayout {
         self.obs_dim
     }
 
+    /// Values per action: 1 for a discrete action, the dimension of a continuous one.
+    pub fn action_dim(&self) -> u32 {
+        self.action_dim
+    }
+
     /// T · E: transitions per rollout, also the most episodes one rollout can finish.
     pub fn steps_envs(&self) -> usize {
         self.num_steps as usize * self.num_envs as usize
@@ -149,151 +223,48 @@ impl RolloutLayout {
         self.num_steps * self.num_envs
     }
 
-    fn te(&self) -> usize {
-        self.steps_envs()
+    /// Length of a section of this size (its capacity, for the episode sections).
+    pub fn section_len(&self, size: SectionSize) -> usize {
+        let (te, d) = (self.steps_envs(), self.obs_dim as usize);
+        match size {
+            SectionSize::Observations => te * d + self.num_envs as usize * d,
+            SectionSize::Actions => te * self.action_dim as usize,
+            SectionSize::Steps | SectionSize::Episodes => te,
+            SectionSize::StepObservations => te * d,
+        }
     }
 
-    fn obs_len(&self) -> usize {
-        (self.num_steps as usize + 1) * self.num_envs as usize * self.obs_dim as usize
+    fn view<'a>(&self, size: SectionSize, section: &'a [f32], num_episodes: u32) -> &'a [f32] {
+        match size {
+            SectionSize::Episodes => &section[..num_episodes as usize],
+            _ => section,
+        }
     }
 
-    fn final_obs_len(&self) -> usize {
-        self.te() * self.obs_dim as usize
-    }
-
-    /// Range of the i-th `[T * E]` section after observations (0 = actions … 5 = truncated).
-    fn te_section(&self, i: usize) -> Range<usize> {
-        let start = self.obs_len() + i * self.te();
-        start..start + self.te()
+    fn range_of(&self, name: &str) -> Range<usize> {
+        let mut start = 0;
+        for (section, size) in SECTIONS {
+            let len = self.section_len(*size);
+            if *section == name {
+                return start..start + len;
+            }
+            start += len;
+        }
+        unreachable!("{name} is a section")
     }
 
     /// Length of everything before the two episode sections.
     pub fn fixed_len(&self) -> usize {
-        self.obs_len() + 6 * self.te() + self.final_obs_len()
+        self.episode_returns().start
     }
 
     /// Payload length of every rollout of this layout, in f32 elements:
-    /// `(T+1)·E·obs_dim + 6·T·E + T·E·obs_dim + 2·T·E`.
+    /// `(T+1)·E·obs_dim + T·E·action_dim + 5·T·E + T·E·obs_dim + 2·T·E`.
     pub fn payload_len(&self) -> usize {
-        self.fixed_len() + 2 * self.te()
-    }
-
-    /// `observations`: `[(T + 1) * E * obs_dim]`, starting at 0.
-    pub fn observations(&self) -> Range<usize> {
-        0..self.obs_len()
-    }
-
-    /// `actions`: `[T * E]`.
-    pub fn actions(&self) -> Range<usize> {
-        self.te_section(0)
-    }
-
-    /// `behavior_log_probs`: `[T * E]`.
-    pub fn behavior_log_probs(&self) -> Range<usize> {
-        self.te_section(1)
-    }
-
-    /// `behavior_values`: `[T * E]`.
-    pub fn behavior_values(&self) -> Range<usize> {
-        self.te_section(2)
-    }
-
-    /// `rewards`: `[T * E]`.
-    pub fn rewards(&self) -> Range<usize> {
-        self.te_section(3)
-    }
-
-    /// `terminated`: `[T * E]`.
-    pub fn terminated(&self) -> Range<usize> {
-        self.te_section(4)
-    }
-
-    /// `truncated`: `[T * E]`.
-    pub fn truncated(&self) -> Range<usize> {
-        self.te_section(5)
-    }
-
-    /// `final_observations`: `[T * E * obs_dim]`.
-    pub fn final_observations(&self) -> Range<usize> {
-        let start = self.te_section(5).end;
-        start..start + self.final_obs_len()
-    }
-
-    /// `episode_returns`: `[T * E]` capacity, the first `num_episodes` used.
-    pub fn episode_returns(&self) -> Range<usize> {
-        let start = self.fixed_len();
-        start..start + self.te()
-    }
-
-    /// `episode_lengths`: `[T * E]` capacity, the first `num_episodes` used; the last section.
-    pub fn episode_lengths(&self) -> Range<usize> {
-        let start = self.fixed_len() + self.te();
-        start..start + self.te()
-    }
-
-    /// Splits a payload into its sections, the episode sections cut to their first
-    /// `num_episodes` entries; `None` unless `payload.len() == self.payload_len()` and
-    /// `num_episodes <= T * E`.
-    pub fn split<'a>(&self, payload: &'a [f32], num_episodes: u32) -> Option<RolloutSections<'a>> {
-        if payload.len() != self.payload_len() || num_episodes > self.max_episodes() {
-            return None;
-        }
-        let n = num_episodes as usize;
-        let (observations, rest) = payload.split_at(self.obs_len());
-        let (actions, rest) = rest.split_at(self.te());
-        let (behavior_log_probs, rest) = rest.split_at(self.te());
-        let (behavior_values, rest) = rest.split_at(self.te());
-        let (rewards, rest) = rest.split_at(self.te());
-        let (terminated, rest) = rest.split_at(self.te());
-        let (truncated, rest) = rest.split_at(self.te());
-        let (final_observations, rest) = rest.split_at(self.final_obs_len());
-        let (episode_returns, episode_lengths) = rest.split_at(self.te());
-        Some(RolloutSections {
-            observations,
-            actions,
-            behavior_log_probs,
-            behavior_values,
-            rewards,
-            terminated,
-            truncated,
-            final_observations,
-            episode_returns: &episode_returns[..n],
-            episode_lengths: &episode_lengths[..n],
-        })
-    }
-
-    /// Mutable counterpart of [`RolloutLayout::split`] (episode sections cut to
-    /// `num_episodes`; pass [`RolloutLayout::max_episodes`] for their whole capacity).
-    pub fn split_mut<'a>(
-        &self,
-        payload: &'a mut [f32],
-        num_episodes: u32,
-    ) -> Option<RolloutSectionsMut<'a>> {
-        if payload.len() != self.payload_len() || num_episodes > self.max_episodes() {
-            return None;
-        }
-        let n = num_episodes as usize;
-        let (observations, rest) = payload.split_at_mut(self.obs_len());
-        let (actions, rest) = rest.split_at_mut(self.te());
-        let (behavior_log_probs, rest) = rest.split_at_mut(self.te());
-        let (behavior_values, rest) = rest.split_at_mut(self.te());
-        let (rewards, rest) = rest.split_at_mut(self.te());
-        let (terminated, rest) = rest.split_at_mut(self.te());
-        let (truncated, rest) = rest.split_at_mut(self.te());
-        let (final_observations, rest) = rest.split_at_mut(self.final_obs_len());
-        let (episode_returns, episode_lengths) = rest.split_at_mut(self.te());
-        Some(RolloutSectionsMut {
-            observations,
-            actions,
-            behavior_log_probs,
-            behavior_values,
-            rewards,
-            terminated,
-            truncated,
-            final_observations,
-            episode_returns: &mut episode_returns[..n],
-            episode_lengths: &mut episode_lengths[..n],
-        })
+        SECTIONS
+            .iter()
+            .map(|(_, size)| self.section_len(*size))
+            .sum()
     }
 }
 
@@ -304,7 +275,7 @@ mod tests {
     #[test]
     fn offsets_by_hand() {
         // T = 3, E = 2, obs_dim = 4.
-        let l = RolloutLayout::new(3, 2, 4).unwrap();
+        let l = RolloutLayout::new(3, 2, 4, 1).unwrap();
         assert_eq!(l.steps_envs(), 6);
         assert_eq!(l.max_episodes(), 6);
         assert_eq!(l.observations(), 0..32); // (3+1)*2*4
@@ -342,20 +313,34 @@ mod tests {
     }
 
     #[test]
+    fn continuous_actions_take_action_dim_values() {
+        // T = 3, E = 2, obs_dim = 4, action_dim = 2: actions 12 values instead of 6.
+        let l = RolloutLayout::new(3, 2, 4, 2).unwrap();
+        assert_eq!(l.actions(), 32..44);
+        assert_eq!(l.behavior_log_probs(), 44..50);
+        assert_eq!(l.payload_len(), 110);
+        let payload = vec![0f32; 110];
+        let s = l.split(&payload, 1).unwrap();
+        assert_eq!(s.actions.len(), 12);
+        assert_eq!(s.episode_lengths.len(), 1);
+    }
+
+    #[test]
     fn the_reference_size() {
         // T = 64, E = 16, obs_dim = 4: 4160 + 6*1024 + 4096 = 14400 fixed, + 2 * 1024 episodes.
-        let l = RolloutLayout::new(64, 16, 4).unwrap();
+        let l = RolloutLayout::new(64, 16, 4, 1).unwrap();
         assert_eq!(l.fixed_len(), 14_400);
         assert_eq!(l.payload_len(), 16_448);
     }
 
     #[test]
     fn bad_layouts() {
-        assert!(RolloutLayout::new(0, 1, 1).is_err());
-        assert!(RolloutLayout::new(1, 0, 1).is_err());
-        assert!(RolloutLayout::new(1, 1, 0).is_err());
-        assert!(RolloutLayout::new(u32::MAX, 2, 1).is_err());
-        assert!(RolloutLayout::new(1 << 16, 1 << 16, 1).is_err());
-        assert!(RolloutLayout::new(1024, 1024, 1024).is_err());
+        assert!(RolloutLayout::new(0, 1, 1, 1).is_err());
+        assert!(RolloutLayout::new(1, 0, 1, 1).is_err());
+        assert!(RolloutLayout::new(1, 1, 0, 1).is_err());
+        assert!(RolloutLayout::new(1, 1, 1, 0).is_err());
+        assert!(RolloutLayout::new(u32::MAX, 2, 1, 1).is_err());
+        assert!(RolloutLayout::new(1 << 16, 1 << 16, 1, 1).is_err());
+        assert!(RolloutLayout::new(1024, 1024, 1024, 1).is_err());
     }
 }

@@ -10,8 +10,9 @@
 //!   removes the run's files), [`remove_run_files`] / [`leftover_files`].
 //! - [`shutdown`]: the one SIGINT/SIGTERM handler of every proxima process (iceoryx2's own
 //!   signal handling is disabled by [`open_node`]).
-//! - [`spec`]: [`RunSpec`], the learner's description of the run (environment, spaces, policy
-//!   architecture, sizes), and its bincode encoding.
+//! - [`spec`]: [`RunSpec`], the learner's description of the run (environment, observation
+//!   size, the actions' kind and size [`ActionShape`], policy architecture, sizes), and its
+//!   bincode encoding.
 //! - [`layout`]: [`RolloutLayout`], the order and size of the f32 sections in one rollout
 //!   payload, and the borrowed section views [`RolloutSections`] / [`RolloutSectionsMut`].
 //! - [`wire`]: the fixed `#[repr(C)]` headers and messages that travel in shared memory:
@@ -41,17 +42,17 @@ pub mod validate;
 pub mod wire;
 
 pub use error::ProtocolError;
-pub use layout::{RolloutLayout, RolloutSections, RolloutSectionsMut};
+pub use layout::{RolloutLayout, RolloutSections, RolloutSectionsMut, SectionSize, SECTIONS};
 pub use run::{
-    claim_run, iceoryx_config, leave_run, leftover_files, open_node, remove_run_files, run_root, shm_prefix,
-    unix_ms_now, validate_run_name, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
+    claim_run, iceoryx_config, leave_run, leftover_files, open_node, remove_run_files, run_root,
+    shm_prefix, unix_ms_now, validate_run_name, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
 };
 pub use services::{
     ControlPublisher, ControlSubscriber, Received, RolloutLoan, RolloutPublisher,
     RolloutReadyListener, RolloutSubscriber, RunSpecPublisher, RunSpecSubscriber, ValidRollout,
     WeightsPublisher, WeightsReadyListener, WeightsReadyNotifier, WeightsSubscriber,
 };
-pub use spec::RunSpec;
+pub use spec::{ActionShape, RunSpec};
 pub use validate::{validate_rollout, Rejection, RejectionCounts, ValidationContext, ValueBounds};
 pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAND_STOP};
 
@@ -59,7 +60,7 @@ pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAN
 /// number refuses the message ([`ProtocolError::VersionMismatch`] or
 /// [`Rejection::WrongProtocolVersion`]). Bump it with every change to a wire type, a service
 /// name or a service setting.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Most actors one run may have. Sizes the per-service limits (publishers, subscribers,
 /// notifiers, listeners, nodes); [`RunSpec::num_actors`] must not exceed it.

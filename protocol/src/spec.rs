@@ -19,6 +19,46 @@ pub const MAX_ACTIONS: u32 = 1 << 24;
 /// Longest [`RunSpec::env_id`], in bytes.
 pub const MAX_ENV_ID_LEN: usize = 128;
 
+/// Largest dimension of a continuous action.
+pub const MAX_ACTION_DIM: u32 = 1 << 16;
+
+/// The actions of a run as they travel: their kind and size. A discrete action is one
+/// integer-valued f32 in `0..num_actions`; a continuous one is `dim` f32 values, the sample
+/// as drawn (the actor clips a copy to the action space before stepping; the learner scores
+/// the unclipped one, as CleanRL and Stable-Baselines3 do).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ActionShape {
+    /// Gymnasium `Discrete(num_actions)`.
+    Discrete {
+        /// Number of actions.
+        num_actions: u32,
+    },
+    /// Gymnasium `Box` of shape `(dim,)`.
+    Continuous {
+        /// Components per action.
+        dim: u32,
+    },
+}
+
+impl ActionShape {
+    /// Values per action in a rollout: 1, or `dim`.
+    pub fn wire_dim(&self) -> u32 {
+        match *self {
+            ActionShape::Discrete { .. } => 1,
+            ActionShape::Continuous { dim } => dim,
+        }
+    }
+}
+
+impl std::fmt::Display for ActionShape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ActionShape::Discrete { num_actions } => write!(f, "Discrete({num_actions})"),
+            ActionShape::Continuous { dim } => write!(f, "Box(shape=({dim},))"),
+        }
+    }
+}
+
 /// The learner's description of a run. Actors read it before acting and exit with a clear
 /// message when they cannot match it.
 ///
@@ -34,8 +74,8 @@ pub struct RunSpec {
     pub env_id: String,
     /// Length of one observation vector (f32 elements).
     pub obs_dim: u32,
-    /// Number of discrete actions; actions are indices `0..num_actions`.
-    pub num_actions: u32,
+    /// The actions' kind and size.
+    pub action: ActionShape,
     /// The policy architecture as JSON text; opaque to this crate.
     pub policy_json: String,
     /// Length of the flat parameter vector carried by the weights service.
@@ -65,9 +105,15 @@ fn bincode_config() -> impl bincode::config::Config {
 }
 
 impl RunSpec {
-    /// The rollout layout this spec implies: T = `rollout_steps`, E = `num_envs`, `obs_dim`.
+    /// The rollout layout this spec implies: T = `rollout_steps`, E = `num_envs`, `obs_dim`
+    /// and the action's wire dimension.
     pub fn layout(&self) -> Result<RolloutLayout, ProtocolError> {
-        RolloutLayout::new(self.rollout_steps, self.num_envs, self.obs_dim)
+        RolloutLayout::new(
+            self.rollout_steps,
+            self.num_envs,
+            self.obs_dim,
+            self.action.wire_dim(),
+        )
     }
 
     /// Checks every field's range (and the protocol version).
@@ -93,11 +139,24 @@ impl RunSpec {
                 ),
             );
         }
-        if self.num_actions == 0 || self.num_actions > MAX_ACTIONS {
-            return bad(
-                "num_actions",
-                format!("must be 1 to {MAX_ACTIONS}, is {}", self.num_actions),
-            );
+        match self.action {
+            ActionShape::Discrete { num_actions }
+                if num_actions < 2 || num_actions > MAX_ACTIONS =>
+            {
+                return bad(
+                    "action",
+                    format!("Discrete needs 2 to {MAX_ACTIONS} actions, has {num_actions}"),
+                );
+            }
+            ActionShape::Continuous { dim } if dim == 0 || dim > MAX_ACTION_DIM => {
+                return bad(
+                    "action",
+                    format!(
+                        "a continuous action needs 1 to {MAX_ACTION_DIM} components, has {dim}"
+                    ),
+                );
+            }
+            _ => {}
         }
         if self.num_params == 0 || self.num_params > MAX_PARAMS {
             return bad(
@@ -182,7 +241,7 @@ pub(crate) mod tests {
             run_name: "unit".into(),
             env_id: "CartPole-v1".into(),
             obs_dim: 4,
-            num_actions: 2,
+            action: ActionShape::Discrete { num_actions: 2 },
             policy_json: r#"{"hidden":[64,64]}"#.into(),
             num_params: 9_000,
             num_actors: 2,
@@ -201,6 +260,13 @@ pub(crate) mod tests {
         let spec = sample_spec();
         let bytes = spec.encode().unwrap();
         assert_eq!(RunSpec::decode(&bytes).unwrap(), spec);
+        let continuous = RunSpec {
+            action: ActionShape::Continuous { dim: 3 },
+            ..sample_spec()
+        };
+        let back = RunSpec::decode(&continuous.encode().unwrap()).unwrap();
+        assert_eq!(back, continuous);
+        assert_eq!(back.layout().unwrap().action_dim(), 3);
     }
 
     #[test]
@@ -242,10 +308,18 @@ pub(crate) mod tests {
         assert!(RunSpec::decode(&bytes[..bytes.len() - 1]).is_err());
 
         type Mutation = (&'static str, fn(&mut RunSpec));
-        let cases: [Mutation; 7] = [
+        let cases: [Mutation; 9] = [
             ("num_actors", |s| s.num_actors = MAX_ACTORS + 1),
             ("num_actors", |s| s.num_actors = 0),
-            ("num_actions", |s| s.num_actions = 0),
+            ("action", |s| {
+                s.action = ActionShape::Discrete { num_actions: 1 }
+            }),
+            ("action", |s| s.action = ActionShape::Continuous { dim: 0 }),
+            ("action", |s| {
+                s.action = ActionShape::Continuous {
+                    dim: MAX_ACTION_DIM + 1,
+                }
+            }),
             ("num_params", |s| s.num_params = 0),
             ("segments_per_version", |s| s.segments_per_version = 0),
             ("run_name", |s| s.run_name = "a b".into()),

@@ -8,6 +8,7 @@
 use std::fmt;
 
 use crate::layout::{RolloutLayout, RolloutSections};
+use crate::spec::ActionShape;
 use crate::wire::RolloutHeader;
 use crate::PROTOCOL_VERSION;
 
@@ -54,7 +55,10 @@ impl ValueBounds {
     }
 
     fn obs_bounded(&self) -> bool {
-        self.obs_low.iter().chain(&self.obs_high).any(|b| b.is_finite())
+        self.obs_low
+            .iter()
+            .chain(&self.obs_high)
+            .any(|b| b.is_finite())
     }
 
     /// Whether every row of `obs` (`[rows * obs_dim]`) lies within the bounds.
@@ -76,8 +80,9 @@ impl ValueBounds {
 pub struct ValidationContext {
     /// The run's layout (from the [`RunSpec`](crate::RunSpec)).
     pub layout: RolloutLayout,
-    /// Actions must be integers in `0..num_actions`.
-    pub num_actions: u32,
+    /// The actions' kind and size: discrete actions must be integers in `0..num_actions`,
+    /// continuous ones finite (any value: the sample is sent before clipping).
+    pub action: ActionShape,
     /// Actor ids must be `< num_actors`.
     pub num_actors: u32,
     /// The learner's newest policy version; a rollout claiming a later one is rejected.
@@ -113,7 +118,7 @@ pub enum Rejection {
     ActionOutOfRange,
     /// A terminated or truncated flag is neither 0.0 nor 1.0.
     BadFlag,
-    /// A behavior log-probability is above [`LOG_PROB_TOLERANCE`].
+    /// A discrete action's behavior log-probability is above [`LOG_PROB_TOLERANCE`].
     PositiveLogProb,
     /// A final observation is non-zero at a step where no episode ended.
     FinalObservationWithoutEnd,
@@ -303,9 +308,17 @@ pub fn validate_rollout(
     if header.actor_id >= ctx.num_actors {
         return Err(Rejection::UnknownActor);
     }
-    if (header.num_steps, header.num_envs, header.obs_dim)
-        != (layout.num_steps(), layout.num_envs(), layout.obs_dim())
-    {
+    if (
+        header.num_steps,
+        header.num_envs,
+        header.obs_dim,
+        header.action_dim,
+    ) != (
+        layout.num_steps(),
+        layout.num_envs(),
+        layout.obs_dim(),
+        layout.action_dim(),
+    ) {
         return Err(Rejection::WrongShape);
     }
     if header.num_episodes > layout.max_episodes() {
@@ -318,13 +331,12 @@ pub fn validate_rollout(
     if header.policy_version > ctx.current_policy_version {
         return Err(Rejection::FuturePolicyVersion);
     }
-    let num_actions = ctx.num_actions as f32;
     let obs_dim = layout.obs_dim() as usize;
     // The common case, a valid rollout, in one vectorized pass; any doubt goes to the
     // check-by-check pass, which names the first failed check.
-    let ended = match values_valid(&s, payload, num_actions, obs_dim) {
+    let ended = match values_valid(&s, payload, ctx.action, obs_dim) {
         Some(ended) => ended,
-        None => first_bad_value(&s, payload, num_actions, obs_dim)?,
+        None => first_bad_value(&s, payload, ctx.action, obs_dim)?,
     };
     if ended != u64::from(header.num_episodes) {
         return Err(Rejection::EpisodeCountMismatch);
@@ -377,16 +389,26 @@ fn none_is(xs: &[f32], bad: impl Fn(f32) -> bool) -> bool {
 fn values_valid(
     s: &RolloutSections<'_>,
     payload: &[f32],
-    num_actions: f32,
+    action: ActionShape,
     obs_dim: usize,
 ) -> Option<u64> {
     let not_flag = |v: f32| !(v == 0.0 || v == 1.0);
+    let actions_ok = match action {
+        // Finite by now, so the integer cast is exact for integers in range; and a
+        // probability's log is at most 0.
+        ActionShape::Discrete { num_actions } => {
+            let n = num_actions as f32;
+            none_is(s.actions, |a| {
+                !(a >= 0.0 && a < n && (a as i32) as f32 == a)
+            }) && none_is(s.behavior_log_probs, |lp| lp > LOG_PROB_TOLERANCE)
+        }
+        // Any finite sample; a density's log may be positive.
+        ActionShape::Continuous { .. } => true,
+    };
     let ok = none_is(payload, |v| !v.is_finite())
-        // Finite by now, so the integer cast is exact for integers in range.
-        && none_is(s.actions, |a| !(a >= 0.0 && a < num_actions && (a as i32) as f32 == a))
+        && actions_ok
         && none_is(s.terminated, not_flag)
-        && none_is(s.truncated, not_flag)
-        && none_is(s.behavior_log_probs, |lp| lp > LOG_PROB_TOLERANCE);
+        && none_is(s.truncated, not_flag);
     if !ok {
         return None;
     }
@@ -410,25 +432,33 @@ fn values_valid(
 fn first_bad_value(
     s: &RolloutSections<'_>,
     payload: &[f32],
-    num_actions: f32,
+    action: ActionShape,
     obs_dim: usize,
 ) -> Result<u64, Rejection> {
     if !payload.iter().all(|v| v.is_finite()) {
         return Err(Rejection::NonFinite);
     }
-    if s.actions.iter().any(|a| a.fract() != 0.0) {
-        return Err(Rejection::NonIntegerAction);
-    }
-    if s.actions.iter().any(|a| *a < 0.0 || *a >= num_actions) {
-        return Err(Rejection::ActionOutOfRange);
+    let discrete = match action {
+        ActionShape::Discrete { num_actions } => Some(num_actions as f32),
+        ActionShape::Continuous { .. } => None,
+    };
+    if let Some(num_actions) = discrete {
+        if s.actions.iter().any(|a| a.fract() != 0.0) {
+            return Err(Rejection::NonIntegerAction);
+        }
+        if s.actions.iter().any(|a| *a < 0.0 || *a >= num_actions) {
+            return Err(Rejection::ActionOutOfRange);
+        }
     }
     let is_flag = |v: &f32| *v == 0.0 || *v == 1.0;
     if !s.terminated.iter().all(is_flag) || !s.truncated.iter().all(is_flag) {
         return Err(Rejection::BadFlag);
     }
-    if s.behavior_log_probs
-        .iter()
-        .any(|lp| *lp > LOG_PROB_TOLERANCE)
+    // A Gaussian log-density may be positive: only a probability's log is bounded by 0.
+    if discrete.is_some()
+        && s.behavior_log_probs
+            .iter()
+            .any(|lp| *lp > LOG_PROB_TOLERANCE)
     {
         return Err(Rejection::PositiveLogProb);
     }
@@ -458,8 +488,8 @@ mod tests {
 
     fn ctx() -> ValidationContext {
         ValidationContext {
-            layout: RolloutLayout::new(T, E, D).unwrap(),
-            num_actions: 2,
+            layout: RolloutLayout::new(T, E, D, 1).unwrap(),
+            action: crate::ActionShape::Discrete { num_actions: 2 },
             num_actors: 2,
             current_policy_version: 10,
             learner_start_unix_ms: 777,
@@ -480,6 +510,8 @@ mod tests {
             obs_dim: D,
             num_episodes: 1,
             learner_start_unix_ms: 777,
+            action_dim: 1,
+            reserved: 0,
         };
         let mut payload = vec![0.0; c.layout.payload_len()];
         let s = c.layout.split_mut(&mut payload, 1).unwrap();
@@ -625,6 +657,117 @@ mod tests {
         );
     }
 
+    /// The environment's declared ranges: observations (and final observations) within the
+    /// box, rewards within the reward range, episodes within the time limit, returns within
+    /// time limit times the largest reward.
+    #[test]
+    fn finite_but_impossible_values_are_rejected() {
+        use Rejection::*;
+        let bounded = ValidationContext {
+            bounds: ValueBounds {
+                obs_low: vec![-5.0, -5.0],
+                obs_high: vec![5.0, 5.0],
+                reward_low: 0.0,
+                reward_high: 1.0,
+                max_episode_steps: 20,
+            },
+            ..ctx()
+        };
+        let run = |f: &dyn Fn(&mut RolloutHeader, &mut Vec<f32>, &RolloutLayout)| {
+            let (mut h, mut p) = good();
+            f(&mut h, &mut p, &bounded.layout);
+            validate_rollout(&h, &p, &bounded)
+        };
+        // good() has observations in [-1, 1.3], rewards 1, one episode of 12 steps, return 12.
+        assert_eq!(run(&|_, _, _| {}), Ok(()));
+        assert_eq!(
+            run(&|_, p, l| p[l.observations().start + 1] = 1e30),
+            Err(ObservationOutOfRange)
+        );
+        assert_eq!(
+            run(&|_, p, l| p[l.final_observations().start + (2 * E as usize + 1) * 2] = -6.0),
+            Err(ObservationOutOfRange)
+        );
+        assert_eq!(
+            run(&|_, p, l| p[l.rewards().start] = 1e38),
+            Err(RewardOutOfRange)
+        );
+        assert_eq!(
+            run(&|_, p, l| p[l.rewards().start] = -0.5),
+            Err(RewardOutOfRange)
+        );
+        assert_eq!(
+            run(&|_, p, l| p[l.episode_lengths().start] = 21.0),
+            Err(BadEpisodeLength)
+        );
+        assert_eq!(
+            run(&|_, p, l| p[l.episode_returns().start] = 1.2e37),
+            Err(EpisodeReturnOutOfRange)
+        );
+        assert_eq!(
+            run(&|_, p, l| p[l.episode_returns().start] = 20.5),
+            Err(EpisodeReturnOutOfRange)
+        );
+    }
+
+    /// Continuous actions: any finite component passes, and a positive log-density too
+    /// (a narrow Gaussian); the discrete-only checks do not apply.
+    #[test]
+    fn continuous_actions_have_their_own_rules() {
+        let layout = RolloutLayout::new(T, E, D, 2).unwrap();
+        let ctx = ValidationContext {
+            layout,
+            action: ActionShape::Continuous { dim: 2 },
+            ..ctx()
+        };
+        let (mut h, discrete_payload) = good();
+        h.action_dim = 2;
+        // Rebuild the payload in the wider layout from the discrete one's sections.
+        let d = ctx_layout_payload(&layout, &discrete_payload);
+        let run = |f: &dyn Fn(&mut Vec<f32>)| {
+            let mut p = d.clone();
+            f(&mut p);
+            validate_rollout(&h, &p, &ctx)
+        };
+        assert_eq!(run(&|_| {}), Ok(()));
+        assert_eq!(run(&|p| p[layout.actions().start] = -3.7), Ok(()));
+        assert_eq!(run(&|p| p[layout.behavior_log_probs().start] = 2.5), Ok(()));
+        assert_eq!(
+            run(&|p| p[layout.actions().start + 1] = f32::NAN),
+            Err(Rejection::NonFinite)
+        );
+        let mut narrow = h;
+        narrow.action_dim = 1;
+        assert_eq!(
+            validate_rollout(&narrow, &d, &ctx),
+            Err(Rejection::WrongShape)
+        );
+    }
+
+    /// `payload` of the discrete test layout re-laid in `layout` (actions widened with
+    /// copies of each action).
+    fn ctx_layout_payload(layout: &RolloutLayout, payload: &[f32]) -> Vec<f32> {
+        let narrow = ctx().layout;
+        let src = narrow.split(payload, 1).unwrap();
+        let mut out = vec![0f32; layout.payload_len()];
+        let dst = layout.split_mut(&mut out, layout.max_episodes()).unwrap();
+        dst.observations.copy_from_slice(src.observations);
+        for (pair, a) in dst.actions.chunks_exact_mut(2).zip(src.actions) {
+            pair.fill(*a * 0.25);
+        }
+        dst.behavior_log_probs
+            .copy_from_slice(src.behavior_log_probs);
+        dst.behavior_values.copy_from_slice(src.behavior_values);
+        dst.rewards.copy_from_slice(src.rewards);
+        dst.terminated.copy_from_slice(src.terminated);
+        dst.truncated.copy_from_slice(src.truncated);
+        dst.final_observations
+            .copy_from_slice(src.final_observations);
+        dst.episode_returns[0] = src.episode_returns[0];
+        dst.episode_lengths[0] = src.episode_lengths[0];
+        out
+    }
+
     #[test]
     fn counts_and_names() {
         let mut c = RejectionCounts::new();
@@ -658,8 +801,8 @@ mod tests {
                 payload[at] = rng.f32();
             }
             let s = c.layout.split(&payload, 1).unwrap();
-            let fast = values_valid(&s, &payload, 2.0, D as usize);
-            let slow = first_bad_value(&s, &payload, 2.0, D as usize);
+            let fast = values_valid(&s, &payload, c.action, D as usize);
+            let slow = first_bad_value(&s, &payload, c.action, D as usize);
             assert_eq!(fast, slow.ok(), "{payload:?}");
             valid += fast.is_some() as u32;
             outcomes.insert(slow);
@@ -704,16 +847,18 @@ mod tests {
     fn never_panics_on_random_input() {
         let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
         let layouts = [
-            RolloutLayout::new(1, 1, 1).unwrap(),
-            RolloutLayout::new(T, E, D).unwrap(),
-            RolloutLayout::new(7, 2, 5).unwrap(),
+            RolloutLayout::new(1, 1, 1, 1).unwrap(),
+            RolloutLayout::new(T, E, D, 1).unwrap(),
+            RolloutLayout::new(7, 2, 5, 1).unwrap(),
         ];
         let mut seen = std::collections::HashSet::new();
         for i in 0..20_000 {
             let layout = layouts[i % layouts.len()];
             let ctx = ValidationContext {
                 layout,
-                num_actions: rng.u32_near(3),
+                action: crate::ActionShape::Discrete {
+                    num_actions: rng.u32_near(3),
+                },
                 num_actors: rng.u32_near(2),
                 current_policy_version: rng.next() % 8,
                 learner_start_unix_ms: rng.next() % 3,
@@ -745,6 +890,8 @@ mod tests {
                 },
                 num_episodes: rng.u32_near(2),
                 learner_start_unix_ms: ctx.learner_start_unix_ms ^ u64::from(rng.one_in(6)),
+                action_dim: if rng.one_in(8) { rng.u32_near(1) } else { 1 },
+                reserved: 0,
             };
             let len = match rng.next() % 4 {
                 0 => (rng.next() % 300) as usize,

@@ -26,10 +26,11 @@ pub struct WeightsHeader {
 }
 
 /// User header of one rollout sample; the payload layout is
-/// [`RolloutLayout`](crate::RolloutLayout) for (`num_steps`, `num_envs`, `obs_dim`) with
+/// [`RolloutLayout`](crate::RolloutLayout) for (`num_steps`, `num_envs`, `obs_dim`,
+/// `action_dim`) with
 /// `num_episodes` finished episodes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("proxima::RolloutHeader/v1")]
+#[type_name("proxima::RolloutHeader/v2")]
 #[repr(C)]
 pub struct RolloutHeader {
     /// [`crate::PROTOCOL_VERSION`] of the actor.
@@ -50,6 +51,10 @@ pub struct RolloutHeader {
     pub num_episodes: u32,
     /// `learner_start_unix_ms` of the run spec the actor follows (learner incarnation).
     pub learner_start_unix_ms: u64,
+    /// Values per action (1 for a discrete action).
+    pub action_dim: u32,
+    /// Zero; keeps the header a multiple of 8 bytes without implicit padding.
+    pub reserved: u32,
 }
 
 /// [`ControlMessage::command`]: stop the run; actors exit cleanly.
@@ -107,7 +112,7 @@ mod tests {
     #[test]
     fn sizes_have_no_implicit_padding() {
         assert_eq!(size_of::<WeightsHeader>(), 32);
-        assert_eq!(size_of::<RolloutHeader>(), 48);
+        assert_eq!(size_of::<RolloutHeader>(), 56);
         assert_eq!(size_of::<ControlMessage>(), 24);
         assert_eq!(align_of::<RolloutHeader>(), 8);
     }
@@ -117,7 +122,7 @@ mod tests {
         use iceoryx2::prelude::ZeroCopySend;
         assert_eq!(
             unsafe { <RolloutHeader as ZeroCopySend>::type_name() },
-            "proxima::RolloutHeader/v1"
+            "proxima::RolloutHeader/v2"
         );
         assert_eq!(
             unsafe { <WeightsHeader as ZeroCopySend>::type_name() },

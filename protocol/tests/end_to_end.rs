@@ -79,7 +79,7 @@ fn every_service_between_two_nodes() {
     let _cleanup = RunFiles(run.clone());
     let learner = open_node(&run, "learner").unwrap();
     let actor = open_node(&run, "actor-0").unwrap();
-    let layout = RolloutLayout::new(T, E, OBS).unwrap();
+    let layout = RolloutLayout::new(T, E, OBS, 1).unwrap();
     let spec = spec(&run, (T, E, OBS), NUM_PARAMS as u64);
 
     // ---- run spec: published before the subscriber exists, delivered by republish ----
@@ -153,7 +153,7 @@ fn every_service_between_two_nodes() {
     let mut rpub = RolloutPublisher::new(&actor, layout).unwrap();
     let ctx = ValidationContext {
         layout,
-        num_actions: spec.num_actions,
+        action: spec.action,
         num_actors: spec.num_actors,
         current_policy_version: 4,
         learner_start_unix_ms: spec.learner_start_unix_ms,
@@ -402,7 +402,7 @@ fn full_rollout_queue_drops_instead_of_blocking() {
     let _cleanup = RunFiles(run.clone());
     let learner = open_node(&run, "learner").unwrap();
     let actor = open_node(&run, "actor-0").unwrap();
-    let layout = RolloutLayout::new(4, 2, 3).unwrap();
+    let layout = RolloutLayout::new(4, 2, 3, 1).unwrap();
     let mut rsub = RolloutSubscriber::new(&learner).unwrap();
     let mut rpub = RolloutPublisher::new(&actor, layout).unwrap();
 
@@ -418,7 +418,7 @@ fn full_rollout_queue_drops_instead_of_blocking() {
     // The queue holds the oldest 8, in order; at most ROLLOUT_MAX_BORROWED may be held at once.
     let ctx = ValidationContext {
         layout,
-        num_actions: 2,
+        action: proxima_protocol::ActionShape::Discrete { num_actions: 2 },
         num_actors: 1,
         current_policy_version: 0,
         learner_start_unix_ms: 0,

@@ -71,7 +71,7 @@ fn longest_run_name_works() {
     assert_eq!(n.notify().unwrap(), 1);
     assert!(wl.wait(Duration::from_secs(1)).unwrap());
     assert!(!listener.wait(Duration::from_millis(1)).unwrap());
-    let layout = RolloutLayout::new(2, 2, 2).unwrap();
+    let layout = RolloutLayout::new(2, 2, 2, 1).unwrap();
     let _p = RolloutPublisher::new(&node, layout).unwrap();
     let _s = RolloutSubscriber::new(&node).unwrap();
 }

@@ -477,13 +477,18 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
         proxima_protocol::leftover_files(&run).len() > 5
     });
     let node = proxima_protocol::open_node(&run, "garbage-tool").unwrap();
-    let good = proxima_protocol::RolloutLayout::new(64, 8, 4).unwrap();
-    let wrong = proxima_protocol::RolloutLayout::new(3, 2, 4).unwrap();
+    let good = proxima_protocol::RolloutLayout::new(64, 8, 4, 1).unwrap();
+    let wrong = proxima_protocol::RolloutLayout::new(3, 2, 4, 1).unwrap();
     let mut pubs = [
         proxima_protocol::RolloutPublisher::new(&node, good).unwrap(),
         proxima_protocol::RolloutPublisher::new(&node, wrong).unwrap(),
     ];
     let mut spec_sub = proxima_protocol::RunSpecSubscriber::new(&node).unwrap();
+    // The learner's newest weights version, so that the rollouts whose fault only the
+    // behavior check can see are not dropped as stale first.
+    let mut weights_sub = proxima_protocol::WeightsSubscriber::new(&node).unwrap();
+    let mut weights = vec![0f32; 1];
+    let mut newest: Option<u64> = None;
     // Learn the learner's incarnation from its spec, so that each fault below is the only
     // thing wrong with its rollout.
     let mut incarnation = 0;
@@ -509,6 +514,14 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
                 break;
             }
         }
+        if weights.len() == 1 {
+            if let Ok(Some(spec)) = spec_sub.latest() {
+                weights = vec![0f32; spec.num_params as usize];
+            }
+        }
+        if let Ok(Some(v)) = weights_sub.receive_newer(newest, &mut weights) {
+            newest = Some(v);
+        }
         for _ in 0..20 {
             // Every kind in turn, so each reaches the learner whatever it drains.
             let kind = sent % KINDS;
@@ -532,7 +545,9 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
                     4 => s.terminated[3] = 0.3,
                     // Finite but absurd: structurally valid, impossible for the policy
                     // that acted or for CartPole.
-                    9 => s.behavior_log_probs[rnd() as usize % s.behavior_log_probs.len()] = -1000.0,
+                    9 => {
+                        s.behavior_log_probs[rnd() as usize % s.behavior_log_probs.len()] = -1000.0
+                    }
                     10 => s.behavior_log_probs[0] = -3e38,
                     11 => s.rewards[rnd() as usize % s.rewards.len()] = 1e38,
                     12 => s.observations[rnd() as usize % s.observations.len()] = 1e30,
@@ -555,10 +570,10 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
             } else {
                 0
             };
-            h.policy_version = if kind == 6 {
-                1_000_000 + rnd() % 1000
-            } else {
-                0
+            h.policy_version = match kind {
+                6 => 1_000_000 + rnd() % 1000,
+                9 | 10 => newest.unwrap_or(0),
+                _ => 0,
             };
             if kind == 7 {
                 // Random bytes in every header field.
@@ -594,13 +609,24 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
     // steps, so the step count is exactly updates times that (stale and rejected ones add
     // nothing).
     let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
-    let first_row_steps: u64 = csv.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    let first_row_steps: u64 = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert_eq!(
         s["updates_run"].as_u64().unwrap() * first_row_steps,
         s["env_steps_run"].as_u64().unwrap(),
         "{s}"
     );
-    assert!(s["stale_rollouts"].as_u64().unwrap() > 0, "no stale rollout was counted: {s}");
+    assert!(
+        s["stale_rollouts"].as_u64().unwrap() > 0,
+        "no stale rollout was counted: {s}"
+    );
     // The final policy scores as a solved one on fresh episodes (nothing absurd trained in).
     assert!(s["eval_mean_return"].as_f64().unwrap() >= 475.0, "{s}");
     let rejected = s["rejected_rollouts"].as_u64().unwrap();
@@ -651,7 +677,7 @@ fn malformed_rollouts_are_rejected_counted_and_the_run_still_solves() {
     );
     // The flooding test process is one of the run's processes: it leaves the run as every
     // proxima process does, and whoever leaves last removes the run's files.
-    drop((pubs, spec_sub));
+    drop((pubs, spec_sub, weights_sub));
     drop(node);
     proxima_protocol::leave_run(&run).unwrap();
     assert_no_leftovers(&run);

@@ -171,7 +171,10 @@ fn by_hand(learner_first: bool) {
         (spawn(&mut learner), a0, a1)
     };
     let lo = wait_with_timeout(l, RUN_TIMEOUT);
-    let ao = [wait_with_timeout(a0, RUN_TIMEOUT), wait_with_timeout(a1, RUN_TIMEOUT)];
+    let ao = [
+        wait_with_timeout(a0, RUN_TIMEOUT),
+        wait_with_timeout(a1, RUN_TIMEOUT),
+    ];
     assert_eq!(lo.code(), Some(0), "learner:\n{}\n{}", lo.stdout, lo.stderr);
     for a in &ao {
         assert_eq!(a.code(), Some(0), "actor:\n{}\n{}", a.stdout, a.stderr);
@@ -230,19 +233,20 @@ fn actor_refuses_a_mismatched_run_spec() {
     let mut spec_pub = proxima_protocol::RunSpecPublisher::new(&node).unwrap();
     let arch = proxima_policy::PolicyArch {
         obs_dim: 5,
-        num_actions: 2,
+        action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
         hidden: 8,
         activation: proxima_policy::Activation::Tanh,
         dropout: 0.0,
         shared_backbone: false,
         init: proxima_policy::InitScheme::Orthogonal,
+        log_std_init: 0.0,
     };
     let spec = proxima_protocol::RunSpec {
         protocol_version: proxima_protocol::PROTOCOL_VERSION,
         run_name: run.clone(),
         env_id: "CartPole-v1".into(),
         obs_dim: 5,
-        num_actions: 2,
+        action: proxima_protocol::ActionShape::Discrete { num_actions: 2 },
         policy_json: serde_json::to_string(&arch).unwrap(),
         num_params: arch.num_params() as u64,
         num_actors: 1,
@@ -287,7 +291,10 @@ fn actor_refuses_a_mismatched_run_spec() {
     // run as every proxima process does, and as the last one it removes the run's files.
     drop(spec_pub);
     drop(node);
-    assert!(proxima_protocol::leave_run(&run).unwrap(), "the test was the last to leave");
+    assert!(
+        proxima_protocol::leave_run(&run).unwrap(),
+        "the test was the last to leave"
+    );
     assert_no_leftovers(&run);
 }
 

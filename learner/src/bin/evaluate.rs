@@ -7,7 +7,7 @@ use proxima_envs::CartPole;
 use proxima_learner::evaluate::evaluate_greedy;
 use proxima_learner::Policy;
 use proxima_policy::checkpoint::{read_policy, PolicyFile, POLICY_ARCH_FILE, POLICY_FORMAT};
-use proxima_policy::{sampling, Activation};
+use proxima_policy::Activation;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tch::Device;
@@ -65,19 +65,20 @@ fn run(args: &Args) -> Result<()> {
             Activation::Tanh => "tanh",
         };
         println!(
-            "checkpoint: {} ({}, {}-{}-{}-{} {}{}, {} parameters)",
+            "checkpoint: {} ({}, {}-{}-{}-{} {}{}, {}, {} parameters)",
             dir.display(),
             file.env_id,
             a.obs_dim,
             a.hidden,
             a.hidden,
-            a.num_actions,
+            a.action.head_outputs(),
             activation,
             if a.shared_backbone {
                 ", shared backbone"
             } else {
                 ""
             },
+            a.action,
             policy.num_params(),
         );
         let eval = evaluate_greedy(
@@ -179,11 +180,14 @@ fn play_episode(policy: &Policy, seed: u64) -> Result<Vec<[f64; 4]>> {
     let mut env = CartPole::new();
     let mut obs = env.reset_array(Some(seed));
     let mut states = vec![env.state()];
-    let mut logits = vec![0f32; policy.arch().num_actions];
+    let dist = policy.arch().action;
+    let mut params = vec![0f32; dist.param_dim()];
+    let mut action = vec![0f32; dist.action_dim()];
     let mut value = [0f32];
     loop {
-        policy.infer_host(&obs, 1, false, &mut logits, &mut value)?;
-        let action = sampling::greedy(&logits) as i64;
+        policy.infer_host(&obs, 1, false, &mut params, &mut value)?;
+        dist.greedy(&params, &mut action);
+        let action = action[0] as i64;
         let (next, _reward, terminated, truncated) = env.step_discrete(action)?;
         states.push(env.state());
         obs = next;

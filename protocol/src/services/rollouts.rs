@@ -146,6 +146,7 @@ impl RolloutPublisher {
             num_steps: layout.num_steps(),
             num_envs: layout.num_envs(),
             obs_dim: layout.obs_dim(),
+            action_dim: layout.action_dim(),
             num_episodes,
             ..RolloutHeader::default()
         };
@@ -182,7 +183,7 @@ impl RolloutLoan<'_> {
         match layout.split_mut(payload, n) {
             Some(s) => s,
             // Unreachable: the loan has exactly layout.payload_len() elements and n is bounded.
-            None => empty_sections_mut(),
+            None => RolloutSectionsMut::default(),
         }
     }
 
@@ -254,34 +255,8 @@ impl RolloutLoan<'_> {
     }
 }
 
-fn empty_sections_mut<'a>() -> RolloutSectionsMut<'a> {
-    RolloutSectionsMut {
-        observations: &mut [],
-        actions: &mut [],
-        behavior_log_probs: &mut [],
-        behavior_values: &mut [],
-        rewards: &mut [],
-        terminated: &mut [],
-        truncated: &mut [],
-        final_observations: &mut [],
-        episode_returns: &mut [],
-        episode_lengths: &mut [],
-    }
-}
-
 fn split_or_empty<'a>(layout: &RolloutLayout, payload: &'a [f32], n: u32) -> RolloutSections<'a> {
-    layout.split(payload, n).unwrap_or(RolloutSections {
-        observations: &[],
-        actions: &[],
-        behavior_log_probs: &[],
-        behavior_values: &[],
-        rewards: &[],
-        terminated: &[],
-        truncated: &[],
-        final_observations: &[],
-        episode_returns: &[],
-        episode_lengths: &[],
-    })
+    layout.split(payload, n).unwrap_or_default()
 }
 
 /// A received rollout that passed [`validate_rollout`]. It holds the iceoryx2 sample: the

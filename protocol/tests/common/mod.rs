@@ -32,7 +32,7 @@ pub fn spec(run: &str, layout: (u32, u32, u32), num_params: u64) -> RunSpec {
         run_name: run.to_string(),
         env_id: "CartPole-v1".into(),
         obs_dim: layout.2,
-        num_actions: 2,
+        action: proxima_protocol::ActionShape::Discrete { num_actions: 2 },
         policy_json: r#"{"hidden":[64,64],"activation":"tanh"}"#.into(),
         num_params,
         num_actors: 2,

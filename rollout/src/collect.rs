@@ -2,10 +2,11 @@
 //! the host, everything written straight into a rollout's sections (in shared memory for
 //! the actor process, in a host buffer for in-process training).
 
+use crate::actions::ActionStepper;
 use proxima_envs::{EnvError, EpisodeStats, VecEnv};
-use proxima_policy::{sampling, ActingPolicy, PolicyError};
+use proxima_policy::{ActingPolicy, ActionDistribution, PolicyError};
 use proxima_protocol::RolloutSectionsMut;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
@@ -13,44 +14,54 @@ pub enum CollectError {
     Env(#[from] EnvError),
     #[error(transparent)]
     Policy(#[from] PolicyError),
+    /// The policy's action distribution does not fit the environment's action space.
+    #[error("{0}")]
+    Mismatch(String),
 }
 
 /// The environments of one actor, its sampling generator and scratch buffers.
 pub struct Collector {
     envs: VecEnv,
     rng: rand::rngs::StdRng,
-    num_actions: usize,
+    dist: ActionDistribution,
+    stepper: ActionStepper,
     /// Act with dropout on, as the tutorial collects in `agent.train()` mode.
     act_with_dropout: bool,
-    logits: Vec<f32>,
+    /// `[E * param_dim]` the distribution parameters of the last forward pass.
+    params: Vec<f32>,
     values: Vec<f32>,
-    actions: Vec<i64>,
+    /// `[E * action_dim]` actions of the step being taken (for `collect_episode`).
+    actions: Vec<f32>,
     /// Episodes that finished during the last [`Collector::collect`] or
     /// [`Collector::collect_episode`].
     pub episodes: Vec<EpisodeStats>,
 }
 
 impl Collector {
-    /// `num_envs` environments `env_id`, env i reset with seed `seed + i`; the sampling
-    /// generator is seeded from `seed` too, so a collector is fully determined by its seed
-    /// and the policy it is given.
+    /// `num_envs` environments `env_id`, env i reset with seed `seed + i`, acted on through
+    /// `dist` (which must fit the environment's action space); the sampling generator is
+    /// seeded from `seed` too, so a collector is fully determined by its seed and the policy
+    /// it is given.
     pub fn new(
         env_id: &str,
         num_envs: usize,
-        num_actions: usize,
+        dist: ActionDistribution,
         seed: u64,
         act_with_dropout: bool,
-    ) -> Result<Self, EnvError> {
+    ) -> Result<Self, CollectError> {
         let mut envs = VecEnv::new(env_id, num_envs)?;
         envs.reset(Some(seed));
+        let stepper = ActionStepper::new(dist, &envs.spec().action_space, num_envs)
+            .map_err(|e| CollectError::Mismatch(format!("{env_id}: {e}")))?;
         Ok(Self {
             envs,
             rng: rand::rngs::StdRng::seed_from_u64(seed ^ 0xac70_u64.rotate_left(40)),
-            num_actions,
+            dist,
+            stepper,
             act_with_dropout,
-            logits: vec![0.0; num_envs * num_actions],
+            params: vec![0.0; num_envs * dist.param_dim()],
             values: vec![0.0; num_envs],
-            actions: vec![0; num_envs],
+            actions: vec![0.0; num_envs * dist.action_dim()],
             episodes: Vec::new(),
         })
     }
@@ -63,6 +74,20 @@ impl Collector {
         self.envs.obs_dim()
     }
 
+    /// Draws each environment's action from the parameters of the last forward pass into
+    /// `actions` (`[E * action_dim]`) and its log-probability into `log_probs` (`[E]`).
+    fn sample(&mut self, actions: &mut [f32], log_probs: &mut [f32]) {
+        let (p, a) = (self.dist.param_dim(), self.dist.action_dim());
+        for ((params, action), lp) in self
+            .params
+            .chunks_exact(p)
+            .zip(actions.chunks_exact_mut(a))
+            .zip(log_probs.iter_mut())
+        {
+            *lp = self.dist.sample(params, &mut self.rng, action);
+        }
+    }
+
     /// Steps every environment `num_steps` times with `policy` and writes all sections of
     /// `out` except the episode statistics, which land in [`Collector::episodes`].
     pub fn collect<P: ActingPolicy>(
@@ -71,7 +96,11 @@ impl Collector {
         num_steps: usize,
         out: &mut RolloutSectionsMut<'_>,
     ) -> Result<(), CollectError> {
-        let (e, d, a) = (self.envs.num_envs(), self.envs.obs_dim(), self.num_actions);
+        let (e, d, a) = (
+            self.envs.num_envs(),
+            self.envs.obs_dim(),
+            self.dist.action_dim(),
+        );
         self.episodes.clear();
         for t in 0..num_steps {
             let obs_t = &mut out.observations[t * e * d..(t + 1) * e * d];
@@ -80,19 +109,14 @@ impl Collector {
                 obs_t,
                 e,
                 self.act_with_dropout,
-                &mut self.logits,
+                &mut self.params,
                 &mut self.values,
             )?;
             let row = t * e..(t + 1) * e;
-            for i in 0..e {
-                let (action, log_prob) =
-                    sampling::sample(&self.logits[i * a..(i + 1) * a], self.rng.random::<f32>());
-                self.actions[i] = action as i64;
-                out.actions[t * e + i] = action as f32;
-                out.behavior_log_probs[t * e + i] = log_prob;
-            }
+            let actions_t = &mut out.actions[t * e * a..(t + 1) * e * a];
+            self.sample(actions_t, &mut out.behavior_log_probs[row.clone()]);
             out.behavior_values[row.clone()].copy_from_slice(&self.values);
-            self.envs.step_discrete(&self.actions)?;
+            self.stepper.step(&mut self.envs, actions_t)?;
             out.rewards[row.clone()].copy_from_slice(self.envs.rewards());
             let final_t = &mut out.final_observations[t * e * d..(t + 1) * e * d];
             for i in 0..e {
@@ -126,9 +150,10 @@ impl Collector {
             1,
             "collect_episode steps one environment"
         );
-        let (d, a) = (self.envs.obs_dim(), self.num_actions);
+        let d = self.envs.obs_dim();
         episode.clear();
         self.episodes.clear();
+        let mut actions = std::mem::take(&mut self.actions);
         loop {
             let start = episode.observations.len();
             episode
@@ -138,14 +163,14 @@ impl Collector {
                 &episode.observations[start..start + d],
                 1,
                 self.act_with_dropout,
-                &mut self.logits,
+                &mut self.params,
                 &mut self.values,
             )?;
-            let (action, log_prob) = sampling::sample(&self.logits[..a], self.rng.random::<f32>());
-            self.actions[0] = action as i64;
-            self.envs.step_discrete(&self.actions)?;
-            episode.actions.push(action as f32);
-            episode.behavior_log_probs.push(log_prob);
+            let mut log_prob = [0f32];
+            self.sample(&mut actions, &mut log_prob);
+            self.stepper.step(&mut self.envs, &actions)?;
+            episode.actions.extend_from_slice(&actions);
+            episode.behavior_log_probs.push(log_prob[0]);
             episode.behavior_values.push(self.values[0]);
             episode.rewards.push(self.envs.rewards()[0]);
             let (term, trunc) = (self.envs.terminated()[0], self.envs.truncated()[0]);
@@ -158,6 +183,7 @@ impl Collector {
                     .extend_from_slice(&self.envs.final_observations()[..d]);
                 self.episodes
                     .extend_from_slice(self.envs.finished_episodes());
+                self.actions = actions;
                 return Ok(());
             }
         }
@@ -169,6 +195,7 @@ impl Collector {
 pub struct OwnedEpisode {
     /// `[T * obs_dim]` observation before each step.
     pub observations: Vec<f32>,
+    /// `[T * action_dim]`
     pub actions: Vec<f32>,
     pub behavior_log_probs: Vec<f32>,
     pub behavior_values: Vec<f32>,
@@ -191,11 +218,33 @@ impl OwnedEpisode {
         self.final_observation.clear();
     }
 
+    /// Steps in the episode.
     pub fn len(&self) -> usize {
-        self.actions.len()
+        self.rewards.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.actions.is_empty()
+        self.rewards.is_empty()
+    }
+
+    /// The episode as a rollout of `T = len` steps of one environment, its final
+    /// observation as the bootstrap row (so the learner reads it like any rollout).
+    pub fn to_rollout(&self) -> Result<crate::OwnedRollout, proxima_protocol::ProtocolError> {
+        let (t, d) = (self.len(), self.final_observation.len());
+        let a = self.actions.len() / t.max(1);
+        let layout = proxima_protocol::RolloutLayout::new(t as u32, 1, d as u32, a as u32)?;
+        let mut rollout = crate::OwnedRollout::new(layout);
+        let s = rollout.sections_mut();
+        s.observations[..t * d].copy_from_slice(&self.observations);
+        s.observations[t * d..].copy_from_slice(&self.final_observation);
+        s.actions.copy_from_slice(&self.actions);
+        s.behavior_log_probs
+            .copy_from_slice(&self.behavior_log_probs);
+        s.behavior_values.copy_from_slice(&self.behavior_values);
+        s.rewards.copy_from_slice(&self.rewards);
+        s.terminated.copy_from_slice(&self.terminated);
+        s.truncated.copy_from_slice(&self.truncated);
+        s.final_observations[(t - 1) * d..].copy_from_slice(&self.final_observation);
+        Ok(rollout)
     }
 }
