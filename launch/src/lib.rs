@@ -202,7 +202,13 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         // anything is started, so a device that cannot work is a bad argument, not a crash
         // restarted over and over.
         let check = Command::new(&learner_bin)
-            .args(["--run", "device-check", "--check-device", "--device", &cfg.device])
+            .args([
+                "--run",
+                "device-check",
+                "--check-device",
+                "--device",
+                &cfg.device,
+            ])
             .stdout(std::process::Stdio::null())
             .output()
             .with_context(|| format!("cannot run {}", learner_bin.display()))?;
