@@ -153,7 +153,7 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-/// Splits one CSV line written by [`write_csv`] (quoted fields allowed).
+/// Splits one CSV line written by [`csv`] (quoted fields allowed).
 pub fn split_csv_line(line: &str) -> Vec<String> {
     let mut out = Vec::new();
     let mut cur = String::new();

@@ -275,8 +275,7 @@ impl Space {
             if let Some(w) = seen.windows(2).find(|w| w[0] == w[1]) {
                 return Err(format!("grid {name}: value '{}' is listed twice", w[0]));
             }
-            if let Some(random) = self.random.get(name) {
-                let _ = random;
+            if self.random.contains_key(name) {
                 return Err(format!(
                     "{name} is both in the grid and random; give it once"
                 ));

@@ -54,7 +54,9 @@ samples = 8\n  \
 seed = 1\n  \
 learning_rate = { log_uniform = [1e-4, 3e-3] }   # also uniform, int_uniform, choice = [...]";
 
-/// The command line of `sweep`.
+/// The command line of `sweep`. (Its doc comments are its `--help`, where `[fixed]` names a
+/// TOML table, not a link.)
+#[allow(rustdoc::broken_intra_doc_links)]
 #[derive(Debug, Parser)]
 #[command(name = "sweep", version, about = "Hyperparameter search over real proxima runs (grid or random, several seeds, resumable).", long_about = LONG_ABOUT, after_help = AFTER_HELP)]
 pub struct SweepArgs {
@@ -112,7 +114,7 @@ pub struct SweepSpec {
     pub preset: Preset,
     pub actors: u32,
     pub seeds: Vec<u64>,
-    /// Hyperparameter → value, the same for every member (from --config, [fixed] and flags).
+    /// Hyperparameter → value, the same for every member (from --config, `[fixed]` and flags).
     pub fixed: BTreeMap<String, Value>,
     pub space: Space,
     /// `space.configurations()`.
@@ -312,9 +314,7 @@ impl SweepFile {
     }
 
     /// [random]'s `samples`, `seed` and distributions.
-    fn random_parts(
-        &self,
-    ) -> Result<(Option<u32>, Option<u64>, BTreeMap<String, Distribution>), String> {
+    fn random_parts(&self) -> Result<RandomTable, String> {
         let mut samples = None;
         let mut seed = None;
         let mut dists = BTreeMap::new();
@@ -348,8 +348,19 @@ impl SweepFile {
                 }
             }
         }
-        Ok((samples, seed, dists))
+        Ok(RandomTable {
+            samples,
+            seed,
+            dists,
+        })
     }
+}
+
+/// A --file's [random] table, taken apart.
+struct RandomTable {
+    samples: Option<u32>,
+    seed: Option<u64>,
+    dists: BTreeMap<String, Distribution>,
 }
 
 /// Reads a choice list written with any TOML scalars (the derived form wants strings).
@@ -473,7 +484,11 @@ pub fn resolve(args: &SweepArgs) -> Result<Plan, String> {
     let on_cli = |n: &str| cli_names.contains(n);
 
     // The file's roles, less what the command line replaces.
-    let (file_samples, file_sampler_seed, file_random) = file.random_parts()?;
+    let RandomTable {
+        samples: file_samples,
+        seed: file_sampler_seed,
+        dists: file_random,
+    } = file.random_parts()?;
     let mut file_fixed: BTreeMap<String, Value> = BTreeMap::new();
     for (k, v) in &file.fixed {
         file_fixed.insert(normalise(k), v.text());
@@ -683,12 +698,13 @@ impl SweepSpec {
 
     /// Reads a `sweep.toml` back (as a --file with no flags).
     pub fn from_file(path: &Path) -> Result<Self, String> {
+        let file = std::ffi::OsString::from(path.as_os_str());
         let args = SweepArgs::try_parse_from([
-            OsStr("sweep"),
-            OsStr("--file"),
-            path.as_os_str().into(),
-            OsStr("--out"),
-            OsStr("."),
+            "sweep".into(),
+            "--file".into(),
+            file,
+            "--out".into(),
+            std::ffi::OsString::from("."),
         ])
         .map_err(|e| e.to_string())?;
         resolve(&args).map(|p| p.spec)
@@ -733,11 +749,6 @@ impl SweepSpec {
             .find(|(_, a, b)| a != b)
             .map(|(what, a, b)| format!("{what}: {a} there, {b} here"))
     }
-}
-
-#[allow(non_snake_case)]
-fn OsStr(s: &str) -> std::ffi::OsString {
-    s.into()
 }
 
 #[cfg(test)]
