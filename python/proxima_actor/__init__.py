@@ -1,0 +1,1 @@
+"""proxima actor in Python."""
