@@ -16,7 +16,9 @@ import sys
 import traceback
 
 from . import actor as act
+from . import services as svc
 from .collect import EnvFailure
+from .run import RunError
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -105,6 +107,12 @@ def main(argv=None) -> int:
     except act.SpecMismatch as e:
         print(f"actor {args.actor_id}: error: run spec mismatch: {e}", file=sys.stderr)
         code = 2
+    except act.ActorError as e:
+        print(f"actor {args.actor_id}: error: {e}", file=sys.stderr)
+        code = 1
+    except (svc.ProtocolError, RunError) as e:
+        print(f"actor {args.actor_id}: error: {e}", file=sys.stderr)
+        code = 1
     except EnvFailure as e:
         traceback.print_exception(type(e.__cause__), e.__cause__, e.__cause__.__traceback__)
         print(f"actor {args.actor_id}: error: {e}", file=sys.stderr)

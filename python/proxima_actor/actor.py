@@ -36,6 +36,10 @@ class SpecMismatch(RuntimeError):
     """A run spec this actor cannot follow (exit code 2)."""
 
 
+class ActorError(RuntimeError):
+    """An expected way to fail (no learner, a silent learner): one line, no traceback."""
+
+
 def actor_seed(run_seed: int, actor_id: int) -> int:
     """``proxima_rollout::actor_seed``: SplitMix64 of the run's seed and the actor id."""
     m = (1 << 64) - 1
@@ -161,7 +165,7 @@ class Ports:
                 log(opts, f"waiting for the learner of run '{opts.run}'")
                 told = True
             if waited > opts.learner_timeout_s:
-                raise RuntimeError(
+                raise ActorError(
                     f"no learner appeared for run '{opts.run}' within {opts.learner_timeout_s:g} s"
                 )
             self.weights_ready.wait(POLL_S)
@@ -275,7 +279,7 @@ class Follower:
             if self.version is None or self.published_with_version >= self.spec.segments_per_version:
                 # No weights yet, or enough rollouts of this version: wait for newer ones.
                 if time.monotonic() - waiting_since > opts.learner_timeout_s:
-                    raise RuntimeError(
+                    raise ActorError(
                         f"the learner of run '{opts.run}' sent no new weights for "
                         f"{opts.learner_timeout_s:g} s"
                     )
