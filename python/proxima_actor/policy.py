@@ -231,12 +231,7 @@ class NumpyPolicy:
         self.tensors = {
             p.name: self.flat[p.offset : p.offset + p.length].reshape(p.shape) for p in self.layout
         }
-        # Transposed copies so that a forward pass is x @ W^T as one contiguous matmul.
-        self.wt = {
-            name[: -len(".weight")]: np.ascontiguousarray(t.T)
-            for name, t in self.tensors.items()
-            if name.endswith(".weight")
-        }
+        self._fuse()
         self.obs_mean = self.tensors.get(OBS_RMS_PREFIX + "mean")
         var = self.tensors.get(OBS_RMS_PREFIX + "var")
         self.obs_inv_std = (
@@ -246,6 +241,38 @@ class NumpyPolicy:
                 np.float32
             )
         )
+
+    def _fuse(self) -> None:
+        """Three matrices for the whole network, so that one forward pass is three numpy
+        matmuls whatever the trunks: with separate actor and critic, layer 1 is both first
+        layers side by side (``[obs_dim, 2h]``), layer 2 both second layers as a block
+        diagonal (``[2h, 2h]``) and the head both heads as blocks (``[2h, a + 1]``, the
+        value last). The zero blocks add exact zeros, so each output is the same sum of
+        products as the layer-by-layer pass (up to the order of float additions)."""
+        t = self.tensors
+        a = self.arch.action.head_outputs
+        f32 = np.float32
+        if self.arch.shared_backbone:
+            w1, b1 = t["backbone.layer1.weight"].T, t["backbone.layer1.bias"]
+            w2, b2 = t["backbone.layer2.weight"].T, t["backbone.layer2.bias"]
+            w3 = np.concatenate([t["actor_head.weight"].T, t["critic_head.weight"].T], axis=1)
+            b3 = np.concatenate([t["actor_head.bias"], t["critic_head.bias"]])
+        else:
+            h = self.arch.hidden
+            w1 = np.concatenate([t["actor.layer1.weight"].T, t["critic.layer1.weight"].T], axis=1)
+            b1 = np.concatenate([t["actor.layer1.bias"], t["critic.layer1.bias"]])
+            w2 = np.zeros((2 * h, 2 * h), f32)
+            w2[:h, :h] = t["actor.layer2.weight"].T
+            w2[h:, h:] = t["critic.layer2.weight"].T
+            b2 = np.concatenate([t["actor.layer2.bias"], t["critic.layer2.bias"]])
+            w3 = np.zeros((2 * h, a + 1), f32)
+            w3[:h, :a] = t["actor.layer3.weight"].T
+            w3[h:, a:] = t["critic.layer3.weight"].T
+            b3 = np.concatenate([t["actor.layer3.bias"], t["critic.layer3.bias"]])
+        self.fused = [
+            (np.ascontiguousarray(w, dtype=f32), np.ascontiguousarray(b, dtype=f32))
+            for w, b in ((w1, b1), (w2, b2), (w3, b3))
+        ]
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """``clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`` when the layout has a normaliser."""
@@ -259,9 +286,6 @@ class NumpyPolicy:
             return np.maximum(x, np.float32(0.0), out=x)
         return np.tanh(x, out=x)
 
-    def _dense(self, layer: str, x: np.ndarray) -> np.ndarray:
-        return x @ self.wt[layer] + self.tensors[f"{layer}.bias"]
-
     def _dropout(self, x: np.ndarray, train: bool) -> np.ndarray:
         p = self.arch.dropout
         if not train or p <= 0.0:
@@ -269,30 +293,31 @@ class NumpyPolicy:
         keep = self.dropout_rng.random(x.shape) >= p
         return np.where(keep, x * np.float32(1.0 / (1.0 - p)), np.float32(0.0)).astype(np.float32)
 
-    def _trunk(self, names: List[str], x: np.ndarray, train: bool) -> np.ndarray:
-        h = self._dropout(self._act(self._dense(names[0], x)), train)
-        return self._dropout(self._act(self._dense(names[1], h)), train)
-
     def forward(
         self, obs: np.ndarray, train: bool = False, values: bool = True
     ) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         """``obs`` ``[n, obs_dim]`` -> (distribution parameters ``[n, param_dim]``: logits,
-        or mean then log-std; state values ``[n]``, or None when ``values`` is False)."""
+        or mean then log-std; state values ``[n]``, or None when ``values`` is False).
+        ``train`` applies dropout, as acting in the tutorial's training mode does."""
         x = np.asarray(obs, dtype=np.float32).reshape(-1, self.arch.obs_dim)
         x = self.normalize(x)
-        h = self._trunk(self.actor, x, train)
-        head = self._dense(self.actor[2], h)
-        if not self.arch.action.is_discrete:
-            log_std = np.broadcast_to(self.tensors["log_std"], head.shape)
-            head = np.concatenate([head, log_std], axis=1)
-        if not values:
-            return head, None
-        if self.arch.shared_backbone:
-            hc = h
+        (w1, b1), (w2, b2), (w3, b3) = self.fused
+        h = x @ w1
+        h += b1
+        h = self._dropout(self._act(h), train)
+        h2 = h @ w2
+        h2 += b2
+        h2 = self._dropout(self._act(h2), train)
+        out = h2 @ w3
+        out += b3
+        a = self.arch.action.head_outputs
+        if self.arch.action.is_discrete:
+            head = out[:, :a]
         else:
-            hc = self._trunk(self.critic, x, train)
-        v = self._dense(self.critic[2], hc)[:, 0]
-        return head, v
+            head = np.empty((out.shape[0], 2 * a), np.float32)
+            head[:, :a] = out[:, :a]
+            head[:, a:] = self.tensors["log_std"]
+        return head, (out[:, a].copy() if values else None)
 
 
 # --- action distributions (``policy/src/distribution.rs``), vectorised over rows --------
@@ -309,21 +334,26 @@ def sample(
     dist: Distribution, params: np.ndarray, rng: np.random.Generator
 ) -> Tuple[np.ndarray, np.ndarray]:
     """Draws one action per row: (actions ``[n, action_dim]`` float32, log-probabilities
-    ``[n]`` float32, of the action as drawn: a Gaussian sample before any clipping)."""
+    ``[n]`` float32, of the action as drawn: a Gaussian sample before any clipping). A
+    categorical draw inverts the CDF at one uniform per row, as the Rust ``sample``."""
     n = params.shape[0]
     if dist.is_discrete:
-        logp = log_softmax(params)
-        cdf = np.cumsum(np.exp(logp), axis=1)
-        u = rng.random((n, 1)) * cdf[:, -1:]
-        a = np.minimum((u >= cdf).sum(axis=1), dist.size - 1)
-        return (
-            a.astype(np.float32).reshape(n, 1),
-            logp[np.arange(n), a].astype(np.float32),
-        )
+        z = params - params.max(axis=1, keepdims=True)
+        e = np.exp(z)
+        cdf = np.cumsum(e, axis=1)
+        total = cdf[:, -1]
+        u = rng.random(n, dtype=np.float32) * total
+        a = (cdf <= u[:, None]).sum(axis=1)
+        np.minimum(a, dist.size - 1, out=a)
+        logp = z[np.arange(n), a] - np.log(total)
+        return a.astype(np.float32).reshape(n, 1), logp.astype(np.float32, copy=False)
     d = dist.size
     mean, log_std = params[:, :d], params[:, d:]
-    actions = (mean + np.exp(log_std) * rng.standard_normal((n, d))).astype(np.float32)
-    return actions, log_prob(dist, params, actions)
+    noise = rng.standard_normal((n, d), dtype=np.float32)
+    actions = mean + np.exp(log_std) * noise
+    # log N(a; mean, std) = -z^2/2 - log_std - ln(2 pi)/2 with z = the noise drawn.
+    logp = (-0.5 * noise * noise - log_std - np.float32(HALF_LN_2PI)).sum(axis=1)
+    return actions.astype(np.float32, copy=False), logp.astype(np.float32, copy=False)
 
 
 def log_prob(dist: Distribution, params: np.ndarray, actions: np.ndarray) -> np.ndarray:
