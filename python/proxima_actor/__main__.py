@@ -18,7 +18,7 @@ import traceback
 from . import actor as act
 from . import services as svc
 from .collect import EnvFailure
-from .run import RunError
+from .run import RunError, validate_run_name
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -75,6 +75,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--learner-timeout must be a positive number of seconds")
     if args.actor_id < 0 or args.actor_id >= 2**32:
         p.error("--actor-id must be in 0..2^32")
+    try:
+        validate_run_name(args.run)
+    except RunError as e:
+        p.error(str(e))
     return args
 
 

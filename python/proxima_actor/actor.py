@@ -19,7 +19,7 @@ import numpy as np
 
 from . import policy as pol
 from . import services as svc
-from .collect import Collector
+from .collect import Collector, Interrupted
 from .envs import EnvMismatch, distribution_for, make_vec_env, obs_dim_of
 from .run import leave_run, open_node
 from .spec import RunSpec
@@ -244,7 +244,9 @@ class Follower:
     def publish_one_rollout(self, version: int) -> None:
         loan = self.publisher.loan()
         try:
-            self.collector.collect(self.policy, self.layout.num_steps, loan.sections)
+            self.collector.collect(
+                self.policy, self.layout.num_steps, loan.sections, lambda: Shutdown.requested
+            )
             loan.set_episodes(self.collector.episode_returns, self.collector.episode_lengths)
             h = loan.header
             h.actor_id = self.opts.actor_id
@@ -285,7 +287,10 @@ class Follower:
                     )
                 ports.weights_ready.wait(POLL_S)
                 continue
-            self.publish_one_rollout(self.version)
+            try:
+                self.publish_one_rollout(self.version)
+            except Interrupted:
+                return INTERRUPTED
 
 
 def run_actor(opts: ActorOptions) -> str:

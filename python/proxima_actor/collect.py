@@ -17,6 +17,10 @@ class EnvFailure(RuntimeError):
     """The environment raised an exception (the message is the traceback's last line)."""
 
 
+class Interrupted(Exception):
+    """``collect``'s ``should_stop`` said stop: the rollout is abandoned."""
+
+
 class Collector:
     """The environments of one actor, its sampling generator, episode bookkeeping and the
     time spent inside Gymnasium (``env_seconds``, for the benchmark)."""
@@ -31,8 +35,8 @@ class Collector:
         max_episode_steps: Optional[int] = None,
     ) -> None:
         self.env_id = env_id
+        #: Seconds spent inside Gymnasium's step() since construction.
         self.env_seconds = 0.0
-        t0 = time.perf_counter()
         self.envs = make_vec_env(env_id, num_envs, max_episode_steps)
         self.num_envs = num_envs
         obs_space, act_space = self.envs.single_observation_space, self.envs.single_action_space
@@ -44,7 +48,6 @@ class Collector:
         self.convert = ActionConverter(dist, act_space)
         # Sub-environment i is reset with seed + i, as the Rust VecEnv does.
         obs, _ = self._env_call(lambda: self.envs.reset(seed=int(seed)))
-        self.env_seconds += time.perf_counter() - t0
         self.obs = self._flat(obs)
         self.rng = np.random.default_rng([int(seed) & (2**64 - 1), 0xAC70])
         self.act_with_dropout = act_with_dropout
@@ -87,13 +90,17 @@ class Collector:
                 final[i] = np.asarray(finals[i], dtype=np.float32).reshape(self.obs_dim)
         return self._flat(obs), np.asarray(rew, dtype=np.float64), term, trunc, final
 
-    def collect(self, policy: pol.NumpyPolicy, num_steps: int, s) -> None:
+    def collect(self, policy: pol.NumpyPolicy, num_steps: int, s, should_stop=None) -> None:
         """Steps every environment ``num_steps`` times and writes every section of ``s``
         (numpy views from :meth:`RolloutLayout.split`) except the episode sections; the
-        finished episodes land in ``episode_returns`` / ``episode_lengths``."""
+        finished episodes land in ``episode_returns`` / ``episode_lengths``. ``should_stop()``
+        is asked every step (a signal during a slow environment's rollout) and raises
+        :class:`Interrupted` when it says yes."""
         self.episode_returns = []
         self.episode_lengths = []
         for t in range(num_steps):
+            if should_stop is not None and should_stop():
+                raise Interrupted()
             s["observations"][t] = self.obs
             params, values = policy.forward(self.obs, train=self.act_with_dropout)
             actions, log_probs = pol.sample(self.dist, params, self.rng)
