@@ -42,22 +42,50 @@ def validate_run_name(run: str) -> None:
         raise RunError(f"bad run name {run!r}: use only [A-Za-z0-9_-]")
 
 
-def shm_prefix(run: str) -> str:
-    """``px_<run>.``: the ``.`` keeps run ``a``'s prefix from matching run ``a_b``'s files."""
-    return f"px_{run}."
+#: Names this process's domain of a run (one run on several hosts, the bridge's): unset or
+#: empty is the default domain; otherwise the prefix is ``px_<run>+<domain>.`` and the root
+#: ``/tmp/px/<run>+<domain>/``, as ``run::DOMAIN_ENV`` on the Rust side.
+DOMAIN_ENV = "PROXIMA_DOMAIN"
 
 
-def run_root(run: str) -> Path:
+def domain_from_env():
+    d = os.environ.get(DOMAIN_ENV, "")
+    return d or None
+
+
+def validate_domain(run: str, domain: str) -> None:
+    if not domain or not _RUN_NAME.match(domain):
+        raise RunError(f"bad domain {domain!r} ({DOMAIN_ENV}) for run {run!r}: use [A-Za-z0-9_-]")
+    if len(run) + 1 + len(domain) > MAX_RUN_NAME_LEN:
+        raise RunError(
+            f"run {run!r} with domain {domain!r} ({DOMAIN_ENV}) exceeds {MAX_RUN_NAME_LEN} characters"
+        )
+
+
+def _domain_name(run: str, domain) -> str:
+    return run if domain is None else f"{run}+{domain}"
+
+
+def shm_prefix(run: str, domain=None) -> str:
+    """``px_<run>.`` (``px_<run>+<domain>.`` in a domain): the ``.`` keeps run ``a``'s prefix
+    from matching run ``a_b``'s files."""
+    return f"px_{_domain_name(run, domain)}."
+
+
+def run_root(run: str, domain=None) -> Path:
     """``/tmp/px/<run>``: the run's iceoryx2 root (services, nodes, event sockets)."""
-    return Path(RUNS_ROOT) / run
+    return Path(RUNS_ROOT) / _domain_name(run, domain)
 
 
-def iceoryx_config(run: str):
-    """iceoryx2's default configuration (no config file) with the run's prefix and root."""
+def iceoryx_config(run: str, domain=None):
+    """iceoryx2's default configuration (no config file) with the run's prefix and root
+    (in ``domain``, if given)."""
     validate_run_name(run)
+    if domain is not None:
+        validate_domain(run, domain)
     cfg = iox.config.default()
-    cfg.global_cfg.prefix = iox.FileName.new(shm_prefix(run))
-    cfg.global_cfg.root_path = iox.Path.new(f"{run_root(run)}/")
+    cfg.global_cfg.prefix = iox.FileName.new(shm_prefix(run, domain))
+    cfg.global_cfg.root_path = iox.Path.new(f"{run_root(run, domain)}/")
     return cfg
 
 
@@ -73,7 +101,8 @@ def open_node(run: str, name: str):
     """A node of the run, with iceoryx2's signal handling off (the actor owns SIGINT and
     SIGTERM) and the run's root closed to other users, as ``run::open_node``."""
     init_logging()
-    cfg = iceoryx_config(run)
+    domain = domain_from_env()
+    cfg = iceoryx_config(run, domain)
     if not (1 <= len(name) <= MAX_NODE_NAME_LEN and _NODE_NAME.match(name)):
         raise RunError(f"bad node name {name!r}: 1 to 64 characters of [A-Za-z0-9_.-]")
     try:
@@ -87,14 +116,14 @@ def open_node(run: str, name: str):
     except Exception as e:  # iceoryx2 raises its own exception types
         raise RunError(f"run '{run}': cannot create node {name!r}: {e!r}") from None
     try:
-        os.chmod(run_root(run), 0o700)
+        os.chmod(run_root(run, domain), 0o700)
     except OSError:
         pass
     return node
 
 
 def _shm_files(run: str) -> List[Path]:
-    prefix = shm_prefix(run)
+    prefix = shm_prefix(run, domain_from_env())
     try:
         return sorted(Path(SHM_DIR) / n for n in os.listdir(SHM_DIR) if n.startswith(prefix))
     except OSError:
@@ -108,7 +137,7 @@ def leftover_files(run: str) -> List[Path]:
     except RunError:
         return []
     out = _shm_files(run)
-    root = run_root(run)
+    root = run_root(run, domain_from_env())
     if os.path.lexists(root):
         below = []
         for dirpath, dirnames, filenames in os.walk(root):
@@ -128,7 +157,7 @@ def remove_run_files(run: str) -> int:
             removed += 1
         except FileNotFoundError:
             pass
-    root = run_root(run)
+    root = run_root(run, domain_from_env())
     if os.path.lexists(root):
         count = 1 + sum(len(d) + len(f) for _, d, f in os.walk(root))
         try:
@@ -146,8 +175,9 @@ def leave_run(run: str) -> bool:
     Returns whether it removed them."""
     init_logging()
     gc.collect()  # drop iceoryx2 objects that only the garbage collector still holds
-    cfg = iceoryx_config(run)
-    root = run_root(run)
+    domain = domain_from_env()
+    cfg = iceoryx_config(run, domain)
+    root = run_root(run, domain)
     try:
         fd = os.open(root, os.O_RDONLY | os.O_DIRECTORY)
     except OSError:
