@@ -153,6 +153,10 @@ define_config! {
     init: InitScheme,
     /// Initial log standard deviation of a Gaussian policy (continuous actions)
     log_std_init: f64,
+    /// Normalise observations by running mean and variance (part of the policy, saved with it)
+    normalize_observations: bool,
+    /// Scale rewards by the running standard deviation of the discounted return
+    normalize_rewards: bool,
     /// Mean return at which the task counts as solved (475 for CartPole-v1)
     reward_threshold: f64,
     /// Solved when: greedy_mean (greedy mean over eval_episodes fresh episodes) or rolling_test_mean (the tutorial's mean of the last n_trials test episodes)
@@ -229,6 +233,8 @@ impl PpoConfig {
             shared_backbone: false,
             init: InitScheme::TorchDefault,
             log_std_init: 0.0,
+            normalize_observations: false,
+            normalize_rewards: false,
             reward_threshold: 475.0,
             solved_criterion: SolvedCriterion::RollingTestMean,
             eval_episodes: 1,
@@ -280,6 +286,8 @@ impl PpoConfig {
             shared_backbone: false,
             init: InitScheme::Orthogonal,
             log_std_init: 0.0,
+            normalize_observations: false,
+            normalize_rewards: false,
             solved_criterion: SolvedCriterion::GreedyMean,
             eval_episodes: 100,
             eval_interval: 1,
@@ -325,6 +333,7 @@ impl PpoConfig {
             shared_backbone: self.shared_backbone,
             init: self.init,
             log_std_init: self.log_std_init,
+            normalize_observations: self.normalize_observations,
         }
     }
 

@@ -121,6 +121,19 @@ impl AnalyticGrad {
         }
     }
 
+    /// As [`Policy::normalized_obs`], from the views of the buffer.
+    fn normalized_obs(&self, obs: &Tensor) -> Tensor {
+        match self.layers.obs_rms {
+            None => obs.shallow_clone(),
+            Some(i) => ((obs - &self.params[i])
+                / (&self.params[i + 1] + proxima_policy::OBS_NORM_EPSILON).sqrt())
+            .clamp(
+                -proxima_policy::OBS_NORM_CLIP,
+                proxima_policy::OBS_NORM_CLIP,
+            ),
+        }
+    }
+
     fn activate(&self, mut z: Tensor) -> Tensor {
         match self.activation {
             Activation::Tanh => z.tanh_(),
@@ -190,8 +203,8 @@ impl AnalyticGrad {
             Reduction::Mean => 1.0 / b as f64,
             Reduction::Sum => 1.0,
         };
-        // Forward.
-        let x = &mb.obs;
+        // Forward (the observation statistics are constants here: no gradient to them).
+        let x = &self.normalized_obs(&mb.obs);
         let idx = self.layers;
         let actor = self.hidden(x, idx.actor);
         let logits = self.linear(&actor.1, idx.actor[2]);

@@ -146,6 +146,7 @@ mod tests {
             shared_backbone: false,
             init: InitScheme::Orthogonal,
             log_std_init: 0.0,
+            normalize_observations: false,
         };
         let mut ev = BackgroundEvaluator::new(&arch, "CartPole-v1", 10, None, 475.0, 0).unwrap();
         let job = EvalJob {

@@ -5,6 +5,7 @@ use crate::advantage::{self, GaeInput};
 use crate::config::PpoConfig;
 use crate::loss::explained_variance;
 use crate::network::{NetworkError as PolicyError, Policy};
+use crate::reward_scale::RewardScaler;
 use proxima_policy::ActionDistribution;
 pub use proxima_rollout::Segment;
 use tch::Tensor;
@@ -47,6 +48,7 @@ pub struct BatchBuilder {
     /// `[rows * param_dim]` distribution parameters of the last rollout's rows.
     params: Vec<f32>,
     values: Vec<f32>,
+    scaled_rewards: Vec<f32>,
 }
 
 struct Chunk {
@@ -88,6 +90,7 @@ impl BatchBuilder {
         key: (u32, u64),
         cfg: &PpoConfig,
         check_behavior: bool,
+        reward_scaler: Option<&mut RewardScaler>,
     ) -> Result<bool, PolicyError> {
         let (d, t_len, e) = (s.obs_dim(), s.num_steps(), s.num_envs());
         let data = &s.data;
@@ -129,9 +132,24 @@ impl BatchBuilder {
             truncation_values[i] = self.values[(t_len + 1) * e + k];
         }
         let values = self.values[..t_len * e].to_vec();
+        let rewards = match reward_scaler {
+            Some(scaler) => {
+                scaler.scale(
+                    key.0,
+                    e,
+                    data.rewards,
+                    data.terminated,
+                    data.truncated,
+                    cfg.discount_factor,
+                    &mut self.scaled_rewards,
+                );
+                &self.scaled_rewards[..]
+            }
+            None => data.rewards,
+        };
         let input = GaeInput {
             num_envs: e,
-            rewards: data.rewards,
+            rewards,
             values: &values,
             bootstrap_values: &self.values[t_len * e..(t_len + 1) * e],
             terminated: data.terminated,
@@ -190,15 +208,24 @@ impl BatchBuilder {
     }
 }
 
-/// The batch of GAE rollouts given all at once (in-process training).
+/// The batch of GAE rollouts given all at once (in-process training), their rewards
+/// scaled by `reward_scaler` when there is one.
 pub fn build_gae_batch(
     policy: &Policy,
     segments: &[Segment<'_>],
     cfg: &PpoConfig,
+    mut reward_scaler: Option<&mut RewardScaler>,
 ) -> Result<Batch, PolicyError> {
     let mut b = BatchBuilder::default();
     for (k, s) in segments.iter().enumerate() {
-        b.push(policy, s, (0, k as u64), cfg, false)?;
+        b.push(
+            policy,
+            s,
+            (0, k as u64),
+            cfg,
+            false,
+            reward_scaler.as_deref_mut(),
+        )?;
     }
     b.finish(policy.arch().obs_dim, policy.arch().action, policy.device())
 }

@@ -154,6 +154,7 @@ mod tests {
             shared_backbone: false,
             init: proxima_policy::InitScheme::Orthogonal,
             log_std_init: 0.0,
+            normalize_observations: false,
         };
         let mut recent = RecentPolicies::new(&arch, 2);
         let zeros = vec![0f32; arch.num_params()];

@@ -41,6 +41,9 @@ pub struct TrainingState {
     /// Rejections by reason, stale rollouts, restarts, skipped gradient steps.
     #[serde(default)]
     pub counters: crate::run_log::RunCounters,
+    /// The reward scaling statistics, when the run normalises rewards.
+    #[serde(default)]
+    pub reward_scaler: Option<crate::reward_scale::RewardScaler>,
     pub config: PpoConfig,
 }
 
@@ -262,5 +265,8 @@ pub fn restore_updater(
             reason: e.to_string(),
         })?;
     restore_adam(&mut updater.adam, loaded);
+    if updater.reward_scaler.is_some() {
+        updater.reward_scaler = Some(loaded.state.reward_scaler.clone().unwrap_or_default());
+    }
     Ok(())
 }

@@ -9,6 +9,7 @@ use crate::batch::{build_episode_batch, build_gae_batch, Batch, Segment};
 use crate::checkpoint;
 use crate::config::{AdvantageKind, PpoConfig};
 use crate::network::Policy;
+use crate::reward_scale::RewardScaler;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
 use crate::training::{maybe_checkpoint, start_run, train_on_batch, training_state, RunStart};
@@ -38,7 +39,12 @@ pub fn train_in_process(
         if stop() {
             break StopReason::Interrupted;
         }
-        let batch = experience.collect_batch(cfg, &updater.policy, &mut log)?;
+        let batch = experience.collect_batch(
+            cfg,
+            &updater.policy,
+            updater.reward_scaler.as_mut(),
+            &mut log,
+        )?;
         let metrics = train_on_batch(cfg, &mut updater, &mut log, &batch, |_| Ok(()), true)?;
         log.add_update(metrics, 0.0)?;
         if let Some(r) = log.stop_reason() {
@@ -118,6 +124,7 @@ impl Experience {
         &mut self,
         cfg: &PpoConfig,
         policy: &Policy,
+        reward_scaler: Option<&mut RewardScaler>,
         log: &mut RunLog,
     ) -> Result<Batch> {
         let collector = &mut self.collector;
@@ -135,7 +142,7 @@ impl Experience {
                     record(r.layout().steps_envs(), collector);
                 }
                 let segments: Vec<Segment<'_>> = rollouts.iter().map(|r| r.segment()).collect();
-                Ok(build_gae_batch(policy, &segments, cfg)?)
+                Ok(build_gae_batch(policy, &segments, cfg, reward_scaler)?)
             }
             Source::Episode(episode) => {
                 collector.collect_episode(policy, episode)?;

@@ -14,6 +14,8 @@
 //! - [`optim`]: Adam on the flat parameter buffer, global gradient-norm clipping, the
 //!   learning-rate schedule.
 //! - [`batch`]: rollouts ([`batch::Segment`]) to the tensors of one update.
+//! - [`reward_scale`]: rewards scaled by the running standard deviation of the discounted
+//!   return (where the configuration asks for it).
 //! - [`analytic`]: the PPO loss's gradient in closed form (no autograd), the fast path of
 //!   every network without dropout.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update, with
@@ -44,6 +46,7 @@ pub mod loss;
 pub mod network;
 pub mod optim;
 pub mod plots;
+pub mod reward_scale;
 pub mod run_log;
 pub mod service;
 pub mod summary;

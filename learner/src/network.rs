@@ -7,7 +7,10 @@
 //! tensor that shares storage with the flat buffer, so an in-place update of the flat buffer
 //! is an update of the network.
 
-use proxima_policy::{ActingPolicy, Activation, InitScheme, ParamInfo, PolicyArch, PolicyError};
+use proxima_policy::{
+    ActingPolicy, Activation, InitScheme, ParamInfo, PolicyArch, PolicyError, OBS_NORM_CLIP,
+    OBS_NORM_EPSILON,
+};
 use tch::{Device, Kind, Tensor};
 
 /// What can go wrong with the libtorch network: the policy's own errors, or libtorch's.
@@ -49,7 +52,9 @@ impl Policy {
                     .f_narrow(0, info.offset as i64, info.len as i64)?
                     .f_view(shape.as_slice())?;
                 init_param(arch, &layout, index, &mut view)?;
-                params.push(view.f_detach()?.f_set_requires_grad(true)?);
+                // The observation statistics are part of the state, not trained.
+                let trained = arch.layer_indices().obs_rms.is_none_or(|i| index < i);
+                params.push(view.f_detach()?.f_set_requires_grad(trained)?);
             }
             Ok(())
         })?;
@@ -85,16 +90,80 @@ impl Policy {
         &self.flat
     }
 
-    /// The autograd leaves, in layout order; gradients of a loss are taken with respect to these.
+    /// The autograd leaves, in layout order: every trained parameter (the observation
+    /// statistics, which come last, are not among them); gradients of a loss are taken with
+    /// respect to these.
     pub fn parameters(&self) -> &[Tensor] {
-        &self.params
+        match self.arch.layer_indices().obs_rms {
+            Some(i) => &self.params[..i],
+            None => &self.params,
+        }
+    }
+
+    /// The observation as the first layer sees it: normalised by the running statistics
+    /// (`clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`) when the policy has them.
+    pub fn normalized_obs(&self, obs: &Tensor) -> Tensor {
+        match self.arch.layer_indices().obs_rms {
+            None => obs.shallow_clone(),
+            Some(i) => {
+                let (mean, var) = (&self.params[i], &self.params[i + 1]);
+                ((obs - mean) / (var + OBS_NORM_EPSILON).sqrt())
+                    .clamp(-OBS_NORM_CLIP, OBS_NORM_CLIP)
+            }
+        }
+    }
+
+    /// Folds the observations `obs` (`[N, obs_dim]`, raw) into the running statistics, as
+    /// Stable-Baselines3's `RunningMeanStd` does (the parallel update of mean, variance and
+    /// count in f64); nothing when the policy does not normalise observations.
+    pub fn update_obs_statistics(&self, obs: &Tensor) -> Result<(), NetworkError> {
+        let Some(i) = self.arch.layer_indices().obs_rms else {
+            return Ok(());
+        };
+        let _guard = tch::no_grad_guard();
+        let d = self.arch.obs_dim;
+        let n = obs.size()[0] as f64;
+        let host = |t: &Tensor| -> Result<Vec<f64>, NetworkError> {
+            let mut v = vec![0f32; t.numel()];
+            t.f_to_device(Device::Cpu)?.f_copy_data(&mut v, t.numel())?;
+            Ok(v.into_iter().map(f64::from).collect())
+        };
+        let x = obs.f_to_kind(Kind::Double)?;
+        let batch_mean = host(
+            &x.f_mean_dim(0, false, Kind::Double)?
+                .f_to_kind(Kind::Float)?,
+        )?;
+        let batch_var = host(&x.f_var_dim(0, false, false)?.f_to_kind(Kind::Float)?)?;
+        let (mean, var, count) = (
+            host(&self.params[i])?,
+            host(&self.params[i + 1])?,
+            host(&self.params[i + 2])?[0],
+        );
+        let total = count + n;
+        let mut new_mean = vec![0f32; d];
+        let mut new_var = vec![0f32; d];
+        for k in 0..d {
+            let delta = batch_mean[k] - mean[k];
+            new_mean[k] = (mean[k] + delta * n / total) as f32;
+            let m2 = var[k] * count + batch_var[k] * n + delta * delta * count * n / total;
+            new_var[k] = (m2 / total) as f32;
+        }
+        let write = |t: &Tensor, v: &[f32]| -> Result<(), NetworkError> {
+            let src = Tensor::f_from_slice(v)?.f_to_device(self.device)?;
+            t.shallow_clone().f_copy_(&src)?;
+            Ok(())
+        };
+        write(&self.params[i], &new_mean)?;
+        write(&self.params[i + 1], &new_var)?;
+        write(&self.params[i + 2], &[total as f32])?;
+        Ok(())
     }
 
     /// Forward pass. `obs`: `[N, obs_dim]` f32 on the policy's device. Returns the action
     /// distribution's parameters `[N, param_dim]` (the logits, or the mean then the log-std
     /// repeated on every row) and the state values `[N]`. `train` turns dropout on.
     pub fn forward(&self, obs: &Tensor, train: bool) -> (Tensor, Tensor) {
-        let (head, values) = self.forward_head(obs, train);
+        let (head, values) = self.forward_head(&self.normalized_obs(obs), train);
         let params = match self.arch.layer_indices().log_std {
             None => head,
             Some(i) => {
@@ -106,7 +175,7 @@ impl Policy {
     }
 
     /// The actor head's outputs `[N, head_outputs]` (logits, or the Gaussian's mean) and the
-    /// values `[N]`.
+    /// values `[N]`, from already normalised observations.
     pub fn forward_head(&self, obs: &Tensor, train: bool) -> (Tensor, Tensor) {
         let p = &self.params;
         let idx = self.arch.layer_indices();
@@ -210,6 +279,16 @@ fn init_param(
     view: &mut Tensor,
 ) -> Result<(), NetworkError> {
     let info = &layout[index];
+    if let Some(stats) = arch.layer_indices().obs_rms.filter(|&i| index >= i) {
+        // Mean 0, variance 1, and a tiny prior count that the first batch outweighs.
+        let value = match index - stats {
+            0 => 0.0,
+            1 => 1.0,
+            _ => proxima_policy::OBS_NORM_INITIAL_COUNT,
+        };
+        let _ = view.f_fill_(value)?;
+        return Ok(());
+    }
     if arch.layer_indices().log_std == Some(index) {
         // Every component starts at the configured log-std (CleanRL: 0, a unit standard
         // deviation), whatever the weight scheme.
@@ -319,6 +398,7 @@ mod tests {
             shared_backbone: shared,
             init,
             log_std_init: 0.0,
+            normalize_observations: false,
         }
     }
 
@@ -424,43 +504,117 @@ mod tests {
         assert_eq!(values.abs().sum(Kind::Float).double_value(&[]), 0.0);
     }
     /// The host evaluator and libtorch's network give the same outputs from the same flat
-    /// parameters, for both architectures and both activations.
+    /// parameters, for both architectures, both activations, both action distributions,
+    /// with and without observation normalisation.
     #[test]
     fn matches_the_libtorch_network() {
-        for (shared, act) in [
-            (false, Activation::Tanh),
-            (true, Activation::Relu),
-            (false, Activation::Relu),
-            (true, Activation::Tanh),
+        use proxima_policy::ActionDistribution::{Categorical, DiagGaussian};
+        for (shared, act, action, normalize) in [
+            (
+                false,
+                Activation::Tanh,
+                Categorical { num_actions: 3 },
+                false,
+            ),
+            (
+                true,
+                Activation::Relu,
+                Categorical { num_actions: 3 },
+                false,
+            ),
+            (
+                false,
+                Activation::Relu,
+                Categorical { num_actions: 3 },
+                true,
+            ),
+            (
+                true,
+                Activation::Tanh,
+                Categorical { num_actions: 3 },
+                false,
+            ),
+            (
+                false,
+                Activation::Tanh,
+                DiagGaussian { action_dim: 2 },
+                false,
+            ),
+            (true, Activation::Tanh, DiagGaussian { action_dim: 2 }, true),
         ] {
             let arch = PolicyArch {
                 obs_dim: 4,
-                action: proxima_policy::ActionDistribution::Categorical { num_actions: 3 },
+                action,
                 hidden: 16,
                 activation: act,
                 dropout: 0.0,
                 shared_backbone: shared,
                 init: InitScheme::TorchDefault,
-                log_std_init: 0.0,
+                log_std_init: -0.5,
+                normalize_observations: normalize,
             };
             tch::manual_seed(5);
             let torch = Policy::new(&arch, Device::Cpu).unwrap();
-            let mut host = proxima_policy::HostPolicy::new(&arch).unwrap();
-            host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
             let n = 7;
             let obs: Vec<f32> = (0..n * 4)
                 .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21)
                 .collect();
-            let (mut lt, mut vt) = (vec![0f32; n * 3], vec![0f32; n]);
-            let (mut lh, mut vh) = (vec![0f32; n * 3], vec![0f32; n]);
+            // Statistics that are not the initial ones.
+            torch
+                .update_obs_statistics(&(Tensor::from_slice(&obs).view([n as i64, 4]) * 3.0 + 1.0))
+                .unwrap();
+            let mut host = proxima_policy::HostPolicy::new(&arch).unwrap();
+            host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
+            let p = action.param_dim();
+            let (mut lt, mut vt) = (vec![0f32; n * p], vec![0f32; n]);
+            let (mut lh, mut vh) = (vec![0f32; n * p], vec![0f32; n]);
             torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
             host.infer(&obs, n, false, &mut lh, &mut vh);
             for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
                 assert!(
                     (a - b).abs() < 1e-5 * (1.0 + a.abs()),
-                    "{shared} {act:?}: {a} vs {b}"
+                    "{shared} {act:?} {action:?} {normalize}: {a} vs {b}"
                 );
             }
+            if let DiagGaussian { action_dim } = action {
+                // Every row ends with the log-std parameter, at its initial value.
+                assert!(lt
+                    .chunks(p)
+                    .all(|r| r[action_dim..].iter().all(|&l| l == -0.5)));
+            }
         }
+    }
+
+    /// The running statistics by hand: prior (0, 1, 1e-4) then the batch [1, 3] of one
+    /// feature gives mean 2 and variance 1 (up to the prior's tiny weight), count 2.0001.
+    #[test]
+    fn observation_statistics_by_hand() {
+        let arch = PolicyArch {
+            obs_dim: 1,
+            action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
+            hidden: 4,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::TorchDefault,
+            log_std_init: 0.0,
+            normalize_observations: true,
+        };
+        let p = Policy::new(&arch, Device::Cpu).unwrap();
+        p.update_obs_statistics(&Tensor::from_slice(&[1.0f32, 3.0]).view([2, 1]))
+            .unwrap();
+        let flat = p.to_flat_vec().unwrap();
+        let n = flat.len();
+        let (mean, var, count) = (flat[n - 3], flat[n - 2], flat[n - 1]);
+        assert!(
+            (mean - 2.0).abs() < 1e-3 && (var - 1.0).abs() < 1e-3,
+            "{mean} {var}"
+        );
+        assert!((count - 2.0001).abs() < 1e-6, "{count}");
+        // Normalised as (x - 2) / 1: 5 becomes 3; 100 is clipped to 10.
+        let x = p.normalized_obs(&Tensor::from_slice(&[5.0f32, 100.0]).view([2, 1]));
+        assert!((x.double_value(&[0, 0]) - 3.0).abs() < 1e-3);
+        assert_eq!(x.double_value(&[1, 0]), 10.0);
+        assert_eq!(p.parameters().len(), arch.layout().len() - 3);
     }
 }

@@ -314,6 +314,7 @@ impl<'a> Learner<'a> {
             (h.actor_id, h.seq),
             self.cfg,
             check_here,
+            self.updater.reward_scaler.as_mut(),
         )?;
         if !added {
             self.reject(Rejection::BehaviorMismatch);

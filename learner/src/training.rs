@@ -116,6 +116,8 @@ pub fn train_on_batch(
         cfg.learning_rate
     };
     let metrics = updater.update(batch, cfg, lr);
+    // The next policy version normalises with statistics that include this batch.
+    updater.policy.update_obs_statistics(&batch.obs)?;
     after_update(updater)?;
     if evaluate_inline && (log.updates + 1) % cfg.eval_interval as u64 == 0 {
         let give_up_below = (cfg.eval_early_stop
@@ -188,6 +190,7 @@ pub fn training_state(cfg: &PpoConfig, updater: &PpoUpdater, log: &RunLog) -> Tr
         policy_losses: log.policy_losses.clone(),
         value_losses: log.value_losses.clone(),
         counters: log.counters.clone(),
+        reward_scaler: updater.reward_scaler.clone(),
         config: cfg.clone(),
     }
 }

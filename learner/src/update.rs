@@ -7,6 +7,7 @@ use crate::distribution;
 use crate::loss;
 use crate::network::Policy;
 use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
+use crate::reward_scale::RewardScaler;
 use proxima_policy::ActionDistribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -49,6 +50,8 @@ pub struct PpoUpdater {
     /// The closed-form gradient ([`crate::analytic`]) where it covers the network; autograd
     /// otherwise.
     analytic: Option<AnalyticGrad>,
+    /// The statistics rewards are scaled by, when the configuration normalises rewards.
+    pub reward_scaler: Option<RewardScaler>,
 }
 
 impl PpoUpdater {
@@ -61,6 +64,7 @@ impl PpoUpdater {
             adam,
             rng,
             analytic,
+            reward_scaler: cfg.normalize_rewards.then(RewardScaler::default),
         }
     }
 
@@ -262,7 +266,19 @@ pub fn autograd_loss_and_grad(
             )
         })
     });
-    (flat_grad(&grads), terms)
+    // The observation statistics at the end of the buffer are not trained: zero gradient.
+    let mut grad = flat_grad(&grads);
+    let untrained = policy.num_params() - policy.arch().num_trainable();
+    if untrained > 0 {
+        grad = Tensor::cat(
+            &[
+                grad,
+                Tensor::zeros([untrained as i64], (Kind::Float, policy.device())),
+            ],
+            0,
+        );
+    }
+    (grad, terms)
 }
 
 /// `(x - mean) / (std + 1e-8)` with the unbiased std, as PPO implementations normalise advantages.

@@ -119,6 +119,9 @@ pub struct LayerIndices {
     pub critic: [usize; 3],
     /// The Gaussian's log-std parameter, `[action_dim]` (none for a categorical policy).
     pub log_std: Option<usize>,
+    /// The observation statistics `obs_rms.mean` (this index), `.var` (+1) and `.count` (+2),
+    /// when the policy normalises observations. Not trained: their gradient is zero.
+    pub obs_rms: Option<usize>,
 }
 
 impl LayerIndices {
@@ -147,7 +150,21 @@ pub struct PolicyArch {
     /// Initial value of every component of the Gaussian's log-std (unused when categorical).
     #[serde(default)]
     pub log_std_init: f64,
+    /// The policy normalises each observation by running statistics before its first layer:
+    /// `clip((obs - mean) / sqrt(var + 1e-8), -10, 10)` (Stable-Baselines3's `VecNormalize`
+    /// and CleanRL's `NormalizeObservation`). The statistics are the last, non-trainable
+    /// entries of the parameters (`obs_rms.mean`, `obs_rms.var`, `obs_rms.count`): they
+    /// travel with the weights, are saved with them and are frozen in every snapshot.
+    #[serde(default)]
+    pub normalize_observations: bool,
 }
+
+/// `epsilon` added to the variance before its square root in observation normalisation.
+pub const OBS_NORM_EPSILON: f64 = 1e-8;
+/// Normalised observations are clipped to `[-OBS_NORM_CLIP, OBS_NORM_CLIP]`.
+pub const OBS_NORM_CLIP: f64 = 10.0;
+/// Initial `obs_rms.count`: a tiny prior weight, so the first batch sets the statistics.
+pub const OBS_NORM_INITIAL_COUNT: f64 = 1e-4;
 
 /// One parameter tensor inside the flat buffer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -168,7 +185,9 @@ impl PolicyArch {
     ///
     /// separate networks: `actor.layer{1,2,3}.{weight,bias}` then `critic.layer{1,2,3}.{weight,bias}`;
     /// shared backbone: `backbone.layer{1,2}.{weight,bias}`, `actor_head.{weight,bias}`,
-    /// `critic_head.{weight,bias}`; a Gaussian policy then has `log_std` `[action_dim]` last.
+    /// `critic_head.{weight,bias}`; a Gaussian policy then has `log_std` `[action_dim]`;
+    /// an observation-normalising one ends with `obs_rms.mean` `[obs_dim]`, `obs_rms.var`
+    /// `[obs_dim]` and `obs_rms.count` `[1]`.
     pub fn layout(&self) -> Vec<ParamInfo> {
         let (i, h, a) = (self.obs_dim, self.hidden, self.action.head_outputs());
         let mut shapes: Vec<(String, Vec<usize>)> = Vec::new();
@@ -191,6 +210,11 @@ impl PolicyArch {
         }
         if let ActionDistribution::DiagGaussian { action_dim } = self.action {
             shapes.push(("log_std".into(), vec![action_dim]));
+        }
+        if self.normalize_observations {
+            shapes.push(("obs_rms.mean".into(), vec![i]));
+            shapes.push(("obs_rms.var".into(), vec![i]));
+            shapes.push(("obs_rms.count".into(), vec![1]));
         }
         let mut offset = 0;
         shapes
@@ -216,10 +240,23 @@ impl PolicyArch {
         } else {
             ([0, 2, 4], [6, 8, 10])
         };
+        let log_std = (!self.action.is_discrete()).then_some(critic[2] + 2);
+        let after = log_std.map_or(critic[2] + 2, |i| i + 1);
         LayerIndices {
             actor,
             critic,
-            log_std: (!self.action.is_discrete()).then_some(critic[2] + 2),
+            log_std,
+            obs_rms: self.normalize_observations.then_some(after),
+        }
+    }
+
+    /// Number of trained parameters: every entry of the layout but the observation
+    /// statistics, which come last.
+    pub fn num_trainable(&self) -> usize {
+        let layout = self.layout();
+        match self.layer_indices().obs_rms {
+            Some(i) => layout[i].offset,
+            None => layout.iter().map(|p| p.len).sum(),
         }
     }
 
@@ -277,6 +314,7 @@ mod tests {
             shared_backbone: shared,
             init: InitScheme::TorchDefault,
             log_std_init: 0.0,
+            normalize_observations: false,
         }
     }
 
@@ -301,6 +339,24 @@ mod tests {
         assert!(idx.shared());
         assert_eq!(shared.layout()[idx.log_std.unwrap()].name, "log_std");
         assert_eq!(shared.layout()[idx.critic[2]].name, "critic_head.weight");
+    }
+
+    #[test]
+    fn observation_statistics_come_last_and_are_not_trained() {
+        let mut a = arch(false);
+        a.action = ActionDistribution::DiagGaussian { action_dim: 3 };
+        a.normalize_observations = true;
+        let l = a.layout();
+        let idx = a.layer_indices();
+        assert_eq!(idx.obs_rms, Some(13));
+        assert_eq!(
+            l[13..].iter().map(|p| p.name.as_str()).collect::<Vec<_>>(),
+            ["obs_rms.mean", "obs_rms.var", "obs_rms.count"]
+        );
+        assert_eq!(a.num_params(), 4610 + 65 + 4545 + 3 + 4 + 4 + 1);
+        assert_eq!(a.num_trainable(), a.num_params() - 9);
+        a.normalize_observations = false;
+        assert_eq!(a.num_trainable(), a.num_params());
     }
 
     #[test]

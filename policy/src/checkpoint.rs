@@ -180,6 +180,7 @@ mod tests {
             shared_backbone: false,
             init: InitScheme::TorchDefault,
             log_std_init: 0.0,
+            normalize_observations: false,
         };
         let flat: Vec<f32> = (0..arch.num_params())
             .map(|i| i as f32 * 0.5 - 3.0)

@@ -159,6 +159,11 @@ pub struct HostPolicy {
     critic: [usize; 3],
     /// `[action_dim]` the Gaussian's log-std (empty for a categorical policy).
     log_std: Vec<f32>,
+    /// `[obs_dim]` the observation statistics' mean and `sqrt(var + eps)`, when the policy
+    /// normalises observations (empty otherwise), and the normalised row.
+    obs_mean: Vec<f32>,
+    obs_std: Vec<f32>,
+    obs_row: Vec<f32>,
     h1: Vec<f32>,
     h2: Vec<f32>,
     /// Dropout masks drawn per call when acting in training mode (the tutorial's way).
@@ -194,6 +199,9 @@ impl HostPolicy {
             actor: idx.actor.map(|w| w / 2),
             critic: idx.critic.map(|w| w / 2),
             log_std: vec![0.0; arch.action.head_outputs() * !arch.action.is_discrete() as usize],
+            obs_mean: vec![0.0; i * arch.normalize_observations as usize],
+            obs_std: vec![1.0; i * arch.normalize_observations as usize],
+            obs_row: vec![0.0; i],
             h1: vec![0.0; h],
             h2: vec![0.0; h],
             dropout_rng: 0x9E37_79B9_7F4A_7C15,
@@ -210,6 +218,11 @@ impl HostPolicy {
             .map(|l| l.weight.len() + l.bias.len())
             .sum::<usize>()
             + self.log_std.len()
+            + if self.obs_mean.is_empty() {
+                0
+            } else {
+                2 * self.obs_mean.len() + 1
+            }
     }
 
     /// Loads the flat parameter buffer (layout order, as broadcast by the learner).
@@ -232,10 +245,24 @@ impl HostPolicy {
                 &flat[b.offset..b.offset + b.len],
             );
         }
-        if let Some(i) = self.arch.layer_indices().log_std {
+        let idx = self.arch.layer_indices();
+        if let Some(i) = idx.log_std {
             let p = &layout[i];
             self.log_std
                 .copy_from_slice(&flat[p.offset..p.offset + p.len]);
+        }
+        if let Some(i) = idx.obs_rms {
+            let (mean, var) = (&layout[i], &layout[i + 1]);
+            self.obs_mean
+                .copy_from_slice(&flat[mean.offset..mean.offset + mean.len]);
+            // In f32, as libtorch computes it in the learner's network.
+            for (s, v) in self
+                .obs_std
+                .iter_mut()
+                .zip(&flat[var.offset..var.offset + var.len])
+            {
+                *s = (v + crate::OBS_NORM_EPSILON as f32).sqrt();
+            }
         }
         Ok(())
     }
@@ -352,8 +379,21 @@ impl HostPolicy {
         );
         let shared = self.actor[0] == self.critic[0];
         let mut value = [0f32; 1];
+        let normalize = !self.obs_mean.is_empty();
+        let mut row = std::mem::take(&mut self.obs_row);
         for r in 0..n {
-            let x = &obs[r * d..(r + 1) * d];
+            let mut x = &obs[r * d..(r + 1) * d];
+            if normalize {
+                let clip = crate::OBS_NORM_CLIP as f32;
+                for ((y, v), (m, s)) in row
+                    .iter_mut()
+                    .zip(x)
+                    .zip(self.obs_mean.iter().zip(&self.obs_std))
+                {
+                    *y = ((v - m) / s).clamp(-clip, clip);
+                }
+                x = &row;
+            }
             let params = &mut params_out[r * p..(r + 1) * p];
             self.trunk(self.actor[0], x, train);
             self.layers[self.actor[2]].forward(&self.h2, &mut params[..h]);
@@ -367,6 +407,7 @@ impl HostPolicy {
             self.layers[self.critic[2]].forward(&self.h2, &mut value);
             values[r] = value[0];
         }
+        self.obs_row = row;
     }
 }
 
@@ -484,6 +525,7 @@ mod tests {
                     shared_backbone,
                     init: InitScheme::TorchDefault,
                     log_std_init: 0.0,
+                    normalize_observations: false,
                 };
                 let mut host = HostPolicy::new(&arch).unwrap();
                 let flat: Vec<f32> = (0..arch.num_params())
@@ -520,6 +562,7 @@ mod tests {
             shared_backbone: false,
             init: InitScheme::TorchDefault,
             log_std_init: 0.0,
+            normalize_observations: false,
         };
         let mut host = HostPolicy::new(&arch).unwrap();
         let flat: Vec<f32> = (0..arch.num_params())

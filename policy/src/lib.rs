@@ -22,6 +22,9 @@ pub mod distribution;
 pub mod error;
 pub mod host;
 
-pub use arch::{ActionDistribution, Activation, InitScheme, LayerIndices, ParamInfo, PolicyArch};
+pub use arch::{
+    ActionDistribution, Activation, InitScheme, LayerIndices, ParamInfo, PolicyArch, OBS_NORM_CLIP,
+    OBS_NORM_EPSILON, OBS_NORM_INITIAL_COUNT,
+};
 pub use error::PolicyError;
 pub use host::{ActingPolicy, HostPolicy};
