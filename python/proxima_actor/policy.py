@@ -181,10 +181,9 @@ def param_layout(arch: PolicyArch, num_params: Optional[int] = None) -> List[Par
     n_base = sum(p.length for p in base)
     extra = obs_rms_entries(arch.obs_dim)
     n_extra = sum(int(np.prod(s)) for _, s in extra)
-    wants = any(
-        bool(arch.raw.get(k))
-        for k in ("normalize_observations", "normalize_obs", "obs_normalization", "obs_norm")
-    )
+    # ``normalize_observations`` is PolicyArch's flag; a spec whose count is exactly the
+    # base plus the statistics' also has them (an architecture written before the flag).
+    wants = bool(arch.raw.get("normalize_observations"))
     if wants or (num_params is not None and num_params == n_base + n_extra):
         shapes = [(p.name, p.shape) for p in base] + extra
         return _with_offsets(shapes)
@@ -234,12 +233,9 @@ class NumpyPolicy:
         self._fuse()
         self.obs_mean = self.tensors.get(OBS_RMS_PREFIX + "mean")
         var = self.tensors.get(OBS_RMS_PREFIX + "var")
-        self.obs_inv_std = (
-            None
-            if var is None
-            else (1.0 / np.sqrt(var.astype(np.float32) + np.float32(OBS_RMS_EPSILON))).astype(
-                np.float32
-            )
+        # sqrt(var + eps) in f32, then a division, as HostPolicy and libtorch compute it.
+        self.obs_std = (
+            None if var is None else np.sqrt(var + np.float32(OBS_RMS_EPSILON)).astype(np.float32)
         )
 
     def _fuse(self) -> None:
@@ -278,7 +274,7 @@ class NumpyPolicy:
         """``clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`` when the layout has a normaliser."""
         if self.obs_mean is None:
             return obs
-        z = (obs - self.obs_mean) * self.obs_inv_std
+        z = (obs - self.obs_mean) / self.obs_std
         return np.clip(z, -OBS_RMS_CLIP, OBS_RMS_CLIP, out=z)
 
     def _act(self, x: np.ndarray) -> np.ndarray:

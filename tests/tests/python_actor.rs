@@ -10,7 +10,8 @@
 //!   configuration, receives everything, and publishes rollouts that this file validates with
 //!   `validate_rollout` and whose behavior log-probabilities it recomputes with `HostPolicy`.
 //! - The forward pass: `HostPolicy` outputs on random weights and observations for several
-//!   architectures, compared by `python/tests/test_policy.py`.
+//!   architectures (the observation normaliser's among them), compared by
+//!   `python/tests/test_policy.py`.
 //! - Training: one Python actor started by hand and the real Rust learner solve CartPole-v1
 //!   (Gymnasium's own implementation in the actor), with no rollout rejected.
 //!
@@ -329,16 +330,15 @@ impl Lcg {
 fn random_weights(arch: &PolicyArch, rng: &mut Lcg) -> Vec<f32> {
     let mut flat = vec![0f32; arch.num_params()];
     for p in arch.layout() {
-        for v in &mut flat[p.offset..p.offset + p.len] {
+        for (k, v) in flat[p.offset..p.offset + p.len].iter_mut().enumerate() {
             let u = rng.next();
-            *v = if p.name.starts_with("obs_rms.") && p.name.ends_with("mean") {
-                u
-            } else if p.name.starts_with("obs_rms.") {
-                1.25 + 0.75 * u // var in [0.5, 2), count likewise positive
-            } else if p.name == "log_std" {
-                0.5 * u
-            } else {
-                0.4 * u
+            *v = match p.name.as_str() {
+                "obs_rms.mean" => u,
+                // Every third variance tiny, so that those components clip at +-10.
+                "obs_rms.var" if k % 3 == 0 => 1e-3,
+                n if n.starts_with("obs_rms.") => 1.25 + 0.75 * u,
+                "log_std" => 0.5 * u,
+                _ => 0.4 * u,
             };
         }
     }
@@ -361,6 +361,13 @@ fn policy_cases() -> Value {
         json!({"obs_dim": 11, "action": {"kind": "diag_gaussian", "action_dim": 3}, "hidden": 64,
                "activation": "tanh", "dropout": 0.0, "shared_backbone": false,
                "init": "orthogonal", "log_std_init": -0.5}),
+        // The observation normaliser (ignored by a PolicyArch without the field).
+        json!({"obs_dim": 4, "action": {"kind": "categorical", "num_actions": 2}, "hidden": 64,
+               "activation": "tanh", "dropout": 0.0, "shared_backbone": false,
+               "init": "orthogonal", "log_std_init": 0.0, "normalize_observations": true}),
+        json!({"obs_dim": 5, "action": {"kind": "diag_gaussian", "action_dim": 2}, "hidden": 16,
+               "activation": "relu", "dropout": 0.0, "shared_backbone": true,
+               "init": "orthogonal", "log_std_init": 0.0, "normalize_observations": true}),
         json!({"obs_dim": 3, "action": {"kind": "diag_gaussian", "action_dim": 1}, "hidden": 32,
                "activation": "tanh", "dropout": 0.0, "shared_backbone": true,
                "init": "orthogonal", "log_std_init": 0.0}),
