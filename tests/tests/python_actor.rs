@@ -649,7 +649,7 @@ fn python_actor_and_rust_learner_solve_cartpole() {
 /// message and exit code 1, and removes the run's files.
 #[test]
 fn python_actor_gives_up_without_a_learner() {
-    let run = unique_run("pylone");
+    let run_name = unique_run("pylone");
     let start = Instant::now();
     let out = run(
         Command::new(python())
@@ -657,7 +657,7 @@ fn python_actor_gives_up_without_a_learner() {
                 "-m",
                 "proxima_actor",
                 "--run",
-                &run,
+                &run_name,
                 "--learner-timeout",
                 "1",
             ])
@@ -672,7 +672,7 @@ fn python_actor_gives_up_without_a_learner() {
         out.stderr
     );
     assert!(start.elapsed() < Duration::from_secs(30));
-    assert_no_leftovers(&run);
+    assert_no_leftovers(&run_name);
 }
 
 /// The learner is SIGKILLed once it has written a checkpoint and a new one resumes the run:
