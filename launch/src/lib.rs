@@ -3,10 +3,16 @@
 //! configuration, forwards Ctrl-C and SIGTERM, restarts crashed actors, reaps every child
 //! and removes the run's shared-memory files at the end.
 //!
+//! A run may span several hosts: `launch --listen ENDPOINT --remote-actors M` on the learner's
+//! host adds a bridge (`bridge` binary) that the other hosts join with
+//! `launch --join ENDPOINT --actors K` (a bridge and K actors, no learner).
+//!
 //! # Layout
 //! - [`LaunchArgs`]: the command line.
 //! - [`run`]: the supervisor loop; returns the process exit code.
 //! - `supervise` (private): one child process, its restarts and its signals.
+//! - `bridge` (private): the bridge process of a run across hosts, supervised.
+//! - `join` (private): `launch --join`, this host's actors of another host's run.
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
@@ -16,6 +22,9 @@ use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
+
+mod bridge;
+mod join;
 
 /// Exit codes shared by launch and learner.
 pub mod exit_code {
@@ -70,6 +79,45 @@ pub struct LaunchArgs {
     /// Print only the final lines
     #[arg(long)]
     pub quiet: bool,
+    /// Several machines, learner's host: Zenoh endpoint(s) the other hosts join (tcp/HOST:PORT or tls/HOST:PORT); needs --run and --remote-actors
+    #[arg(long, num_args = 1.., conflicts_with = "join")]
+    pub listen: Vec<String>,
+    /// With --listen: actors the other hosts bring (the learner expects --actors + --remote-actors)
+    #[arg(long, default_value_t = 0)]
+    pub remote_actors: u32,
+    /// Several machines, other host: join the learner's host at this endpoint with a bridge and --actors actors (no learner); needs --run; ends when the run ends
+    #[arg(long, num_args = 1..)]
+    pub join: Vec<String>,
+    /// With --join: first actor id of this host (default: the learner's host hands out the next free ids)
+    #[arg(long)]
+    pub actor_id_base: Option<u32>,
+    /// With --listen/--join: this host's name among the run's hosts (default: the machine's host name)
+    #[arg(long)]
+    pub host: Option<String>,
+    /// With tls/ endpoints: the root CA certificate (PEM) that signed the other side's certificate
+    #[arg(long)]
+    pub tls_ca: Option<PathBuf>,
+    /// With tls/ endpoints: this side's certificate (PEM; the learner's host always, a joining host with --mtls)
+    #[arg(long)]
+    pub tls_cert: Option<PathBuf>,
+    /// With tls/ endpoints: this side's private key (PEM)
+    #[arg(long)]
+    pub tls_key: Option<PathBuf>,
+    /// With tls/ endpoints: mutual TLS (the learner's host admits only certificates signed by --tls-ca)
+    #[arg(long)]
+    pub mtls: bool,
+    /// Restarts of the bridge before launch gives up on the run
+    #[arg(long, default_value_t = 20)]
+    pub max_bridge_restarts: u32,
+    /// With --listen: stop the run (cleanly, checkpoint kept) after this many seconds without an update, e.g. when every other host is gone (0: never)
+    #[arg(long, default_value_t = 120.0)]
+    pub stall_timeout: f64,
+    /// With --join: give up after this many seconds without the learner's host
+    #[arg(long, default_value_t = 60.0)]
+    pub learner_timeout: f64,
+    /// With --listen/--join: the bridge propagates every N ms instead of waking on events
+    #[arg(long, hide = true)]
+    pub bridge_poll_ms: Option<u64>,
     #[command(flatten)]
     pub hyperparameters: PpoOverrides,
 }
@@ -143,6 +191,14 @@ pub fn run(args: LaunchArgs) -> i32 {
 }
 
 fn run_inner(args: LaunchArgs) -> Result<i32> {
+    if !args.join.is_empty() {
+        return join::run_join(&args);
+    }
+    let listening = !args.listen.is_empty();
+    if listening && (args.run.is_none() || args.remote_actors == 0) {
+        eprintln!("launch: error: --listen needs --run NAME (the other hosts join it by name) and --remote-actors N (N > 0: the actors they bring)");
+        return Ok(exit_code::USAGE);
+    }
     // Everything that can be wrong with the arguments is found before any file or process exists.
     let resume_config = args
         .resume
@@ -156,11 +212,13 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
             return Ok(exit_code::USAGE);
         }
     };
-    if args.actors == 0 || args.actors > proxima_protocol::MAX_ACTORS {
+    let total_actors = args.actors + if listening { args.remote_actors } else { 0 };
+    if (args.actors == 0 && !listening) || total_actors > proxima_protocol::MAX_ACTORS {
         eprintln!(
-            "launch: error: --actors must be in 1..={}, got {}",
+            "launch: error: --actors must be in 1..={} (with --listen: 0 or more, plus --remote-actors, at most {} in all), got {}",
             proxima_protocol::MAX_ACTORS,
-            args.actors
+            proxima_protocol::MAX_ACTORS,
+            total_actors
         );
         return Ok(exit_code::USAGE);
     }
@@ -197,6 +255,11 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     }
     let learner_bin = sibling_binary("learner")?;
     let actor_bin = sibling_binary("actor")?;
+    let bridge_bin = if listening {
+        Some(sibling_binary("bridge")?)
+    } else {
+        None
+    };
     if cfg.device != "cpu" {
         // Only libtorch can tell whether a GPU device works; ask the learner binary before
         // anything is started, so a device that cannot work is a bad argument, not a crash
@@ -257,7 +320,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
             .arg("--run-dir")
             .arg(&run_dir)
             .arg("--actors")
-            .arg(args.actors.to_string());
+            .arg(total_actors.to_string());
         c.arg("--config").arg(&config_path);
         if in_process {
             c.arg("--in-process");
@@ -295,6 +358,43 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
             });
         }
     }
+
+    let hosts_file = run_dir.join("hosts.json");
+    let mut bridge = match &bridge_bin {
+        Some(bin) if !in_process => {
+            let mut b: Vec<std::ffi::OsString> = vec!["--run".into(), run.clone().into()];
+            b.push("--listen".into());
+            b.extend(args.listen.iter().map(std::ffi::OsString::from));
+            b.extend([
+                std::ffi::OsString::from("--local-actors"),
+                args.actors.to_string().into(),
+                "--remote-actors".into(),
+                args.remote_actors.to_string().into(),
+                "--stats".into(),
+                hosts_file.clone().into(),
+                "--report-secs".into(),
+                "10".into(),
+            ]);
+            join::common_bridge_args(&args, &mut b);
+            if !args.quiet {
+                println!(
+                    "launch: other hosts join with: launch --join {} --run {run} --actors N ({} actors expected from them)",
+                    args.listen.join(" "),
+                    args.remote_actors
+                );
+            }
+            Some(bridge::BridgeChild::start(
+                bin.clone(),
+                b,
+                args.max_bridge_restarts,
+                args.quiet,
+            )?)
+        }
+        _ => None,
+    };
+    let metrics_file = run_dir.join(proxima_config::files::METRICS_FILE);
+    let mut progress = (0u64, Instant::now());
+    let mut stalled = false;
 
     let mut learner_status: Option<ExitStatus> = None;
     let mut forwarded_at: Option<Instant> = None;
@@ -397,15 +497,76 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                 }
             }
         }
+        if let Some(b) = &mut bridge {
+            // The bridge carries the learner's stop to the other hosts: it is stopped only
+            // once the learner has ended (and then lingers until they have left, at most 3 s).
+            if !learner_alive {
+                b.stop();
+                if b.stop_sent()
+                    .is_some_and(|t| now.duration_since(t) > Duration::from_secs(5))
+                {
+                    b.kill();
+                }
+            }
+            match b.poll(now)? {
+                bridge::BridgeEvent::GaveUp(why) if !gave_up => {
+                    eprintln!("launch: {why}; giving up on the run");
+                    gave_up = true;
+                    if let Some(l) = &learner {
+                        signal(l, libc::SIGTERM);
+                    }
+                    learner_restart_at = None;
+                }
+                bridge::BridgeEvent::Ended(code) if learner_alive && !gave_up => {
+                    // Ended on its own while the learner runs (it saw the stop): not an error.
+                    if code != bridge::bridge_exit::STOPPED {
+                        eprintln!("launch: the bridge ended with exit code {code}");
+                    }
+                }
+                _ => {}
+            }
+            // A run whose updates stopped (every other host gone, nobody rejoining) ends
+            // cleanly on the deadline instead of waiting for ever.
+            let len = std::fs::metadata(&metrics_file)
+                .map(|m| m.len())
+                .unwrap_or(0);
+            if len != progress.0 || learner.is_none() {
+                progress = (len, now);
+            }
+            if args.stall_timeout > 0.0
+                && !stalled
+                && forwarded_at.is_none()
+                && now.duration_since(progress.1).as_secs_f64() > args.stall_timeout
+            {
+                stalled = true;
+                eprintln!(
+                    "launch: no update for {:.0} s (the other hosts are gone or never came); stopping the run (its checkpoint is kept: continue it with --resume {})",
+                    args.stall_timeout,
+                    run_dir.display()
+                );
+                learner_restart_at = None;
+                for c in learner
+                    .iter()
+                    .chain(actors.iter().filter_map(|a| a.child.as_ref()))
+                {
+                    signal(c, libc::SIGTERM);
+                }
+                forwarded_at = Some(now);
+            }
+        }
         if learner.is_none()
             && learner_restart_at.is_none()
             && actors
                 .iter()
                 .all(|a| a.child.is_none() && a.restart_at.is_none())
+            && bridge.as_ref().is_none_or(|b| !b.is_active())
         {
             break;
         }
         std::thread::sleep(Duration::from_millis(5));
+    }
+    if bridge.is_some() {
+        merge_hosts_into_summary(&run_dir, &hosts_file);
     }
     // Every process launch started has been reaped: nothing of the run may stay in shared
     // memory, unless a process launch did not start still takes part in it (it removes the
@@ -413,7 +574,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     proxima_protocol::leave_run(&run)
         .with_context(|| format!("removing the shared-memory files of run '{run}'"))?;
     let code = match learner_status.and_then(|s| s.code()) {
-        _ if gave_up => exit_code::FAILED,
+        _ if gave_up || stalled => exit_code::FAILED,
         Some(c) => c,
         None if forwarded_at.is_some() => exit_code::INTERRUPTED,
         None => {
@@ -428,4 +589,30 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         println!("launch: results in {}", run_dir.display());
     }
     Ok(code)
+}
+
+/// Adds the bridge's per-host counts (`hosts.json`, written as it ends) to `summary.json` as
+/// `hosts`: one entry per host with its actor ids, how many of its actors delivered rollouts,
+/// and how many rollouts it delivered. Best effort: a run without either file is left as it is.
+fn merge_hosts_into_summary(run_dir: &std::path::Path, hosts_file: &std::path::Path) {
+    let summary_path = run_dir.join(proxima_config::files::SUMMARY_FILE);
+    let (Ok(hosts), Ok(summary)) = (
+        std::fs::read_to_string(hosts_file),
+        std::fs::read_to_string(&summary_path),
+    ) else {
+        return;
+    };
+    let (Ok(hosts), Ok(mut summary)) = (
+        serde_json::from_str::<serde_json::Value>(&hosts),
+        serde_json::from_str::<serde_json::Value>(&summary),
+    ) else {
+        return;
+    };
+    if let (Some(obj), Some(rows)) = (summary.as_object_mut(), hosts.get("hosts")) {
+        obj.insert("hosts".into(), rows.clone());
+        if let Ok(text) = serde_json::to_string_pretty(&summary) {
+            let _ =
+                proxima_policy::checkpoint::atomic_write(&summary_path, (text + "\n").as_bytes());
+        }
+    }
 }

@@ -44,8 +44,9 @@ pub mod wire;
 pub use error::ProtocolError;
 pub use layout::{RolloutLayout, RolloutSections, RolloutSectionsMut, SectionSize, SECTIONS};
 pub use run::{
-    claim_run, iceoryx_config, leave_run, leftover_files, open_node, remove_run_files, run_root,
-    shm_prefix, unix_ms_now, validate_run_name, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
+    claim_run, domain_from_env, iceoryx_config, iceoryx_config_in, leave_run, leftover_files,
+    open_node, remove_run_files, run_root, run_root_in, shm_prefix, shm_prefix_in, unix_ms_now,
+    validate_domain, validate_run_name, DOMAIN_ENV, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
 };
 pub use services::{
     ControlPublisher, ControlSubscriber, Received, RolloutLoan, RolloutPublisher,
@@ -59,8 +60,8 @@ pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAN
 /// Version of this wire protocol. Carried in every message; a process that receives another
 /// number refuses the message ([`ProtocolError::VersionMismatch`] or
 /// [`Rejection::WrongProtocolVersion`]). Bump it with every change to a wire type, a service
-/// name or a service setting.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// name or a service setting. (3: the rollout queue grew from 8 to 64 for the bridge.)
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Most actors one run may have. Sizes the per-service limits (publishers, subscribers,
 /// notifiers, listeners, nodes); [`RunSpec::num_actors`] must not exceed it.

@@ -5,6 +5,14 @@
 //! are unique to the run, so two runs (or two tests) never see each other's services, nodes or
 //! dead-node clean-up. [`leave_run`], called by every process as it exits, deletes what the
 //! run leaves behind once its last process is gone ([`remove_run_files`] does it unconditionally).
+//!
+//! **Domains.** One run may span several hosts (the bridge carries its services between them);
+//! each host has its own iceoryx2 domain of the run. On separate machines the default domain
+//! serves. Two "hosts" on one machine (tests, trying the bridge out) need two domains of the same
+//! run: set [`DOMAIN_ENV`] (`PROXIMA_DOMAIN=<name>`) for every process of the second one, and its
+//! prefix becomes `px_<run>+<domain>.` and its root `/tmp/px/<run>+<domain>/` ([`shm_prefix_in`],
+//! [`run_root_in`], [`iceoryx_config_in`]). `+` occurs in no run or domain name, so no domain's
+//! files are ever matched by another's clean-up.
 
 use std::io;
 use std::path::{Path as StdPath, PathBuf};
@@ -71,36 +79,101 @@ pub fn validate_run_name(run_name: &str) -> Result<(), ProtocolError> {
     Ok(())
 }
 
-/// Shared-memory file prefix of a run: `px_<run>.`.
+/// Environment variable naming this process's domain of the run (see the module docs):
+/// unset or empty = the default domain.
+pub const DOMAIN_ENV: &str = "PROXIMA_DOMAIN";
+
+/// The domain named by [`DOMAIN_ENV`], if set and not empty (unchecked; [`iceoryx_config`]
+/// and [`validate_domain`] check it).
+pub fn domain_from_env() -> Option<String> {
+    std::env::var(DOMAIN_ENV).ok().filter(|d| !d.is_empty())
+}
+
+/// Checks a domain name for `run_name`: `[A-Za-z0-9_-]`, and run name + `+` + domain at most
+/// [`MAX_RUN_NAME_LEN`] characters (the event-socket path limit applies to both together).
+pub fn validate_domain(run_name: &str, domain: &str) -> Result<(), ProtocolError> {
+    let bad = |problem: String| ProtocolError::BadRunName {
+        name: format!("{run_name}+{domain}"),
+        problem: format!("domain {domain:?} ({DOMAIN_ENV}): {problem}"),
+    };
+    if domain.is_empty() {
+        return Err(bad("it is empty".into()));
+    }
+    if let Some(c) = domain
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
+    {
+        return Err(bad(format!(
+            "it contains {c:?}; a domain is made of [A-Za-z0-9_-]"
+        )));
+    }
+    let len = run_name.chars().count() + 1 + domain.chars().count();
+    if len > MAX_RUN_NAME_LEN {
+        return Err(bad(format!(
+            "run name + '+' + domain is {len} characters, at most {MAX_RUN_NAME_LEN} fit"
+        )));
+    }
+    Ok(())
+}
+
+/// The run's name on disk in `domain`: `<run>` or `<run>+<domain>`.
+fn domain_name(run_name: &str, domain: Option<&str>) -> String {
+    match domain {
+        Some(d) => format!("{run_name}+{d}"),
+        None => run_name.to_string(),
+    }
+}
+
+/// Shared-memory file prefix of a run in this process's domain ([`DOMAIN_ENV`]): `px_<run>.`
+/// (default domain) or `px_<run>+<domain>.`.
 ///
 /// The prefix ends in `.`, which run names cannot contain, so the prefix of run `a` is never a
 /// prefix of run `a_b`'s files (with `px_<run>_` it would be, and [`remove_run_files`] of `a`
-/// would delete `a_b`'s memory).
+/// would delete `a_b`'s memory); likewise `px_a.` and `px_a+h.` never prefix each other.
 pub fn shm_prefix(run_name: &str) -> String {
-    format!("px_{run_name}.")
+    shm_prefix_in(run_name, domain_from_env().as_deref())
 }
 
-/// iceoryx2 root path of a run (static service configs, node files, event sockets):
-/// `/tmp/px/<run>/`.
+/// [`shm_prefix`] in an explicit domain (`None`: the default one).
+pub fn shm_prefix_in(run_name: &str, domain: Option<&str>) -> String {
+    format!("px_{}.", domain_name(run_name, domain))
+}
+
+/// iceoryx2 root path of a run in this process's domain (static service configs, node files,
+/// event sockets): `/tmp/px/<run>/` or `/tmp/px/<run>+<domain>/`.
 pub fn run_root(run_name: &str) -> PathBuf {
-    StdPath::new(RUNS_ROOT).join(run_name)
+    run_root_in(run_name, domain_from_env().as_deref())
 }
 
-/// The iceoryx2 configuration of a run: [`Config::default()`] (no config-file lookup) with
-/// `global.prefix` = [`shm_prefix`] and the root path = [`run_root`]. All other values are
-/// iceoryx2 0.9.3's defaults (dead-node clean-up on node creation and service open included).
+/// [`run_root`] in an explicit domain (`None`: the default one).
+pub fn run_root_in(run_name: &str, domain: Option<&str>) -> PathBuf {
+    StdPath::new(RUNS_ROOT).join(domain_name(run_name, domain))
+}
+
+/// The iceoryx2 configuration of a run in this process's domain ([`DOMAIN_ENV`]):
+/// [`Config::default()`] (no config-file lookup) with `global.prefix` = [`shm_prefix`] and the
+/// root path = [`run_root`]. All other values are iceoryx2 0.9.3's defaults (dead-node clean-up
+/// on node creation and service open included).
 pub fn iceoryx_config(run_name: &str) -> Result<Config, ProtocolError> {
+    iceoryx_config_in(run_name, domain_from_env().as_deref())
+}
+
+/// [`iceoryx_config`] in an explicit domain (`None`: the default one).
+pub fn iceoryx_config_in(run_name: &str, domain: Option<&str>) -> Result<Config, ProtocolError> {
     validate_run_name(run_name)?;
+    if let Some(d) = domain {
+        validate_domain(run_name, d)?;
+    }
     let cfg_err = |detail: String| ProtocolError::Config {
         run: run_name.to_string(),
         detail,
     };
     let mut cfg = Config::default();
-    let prefix = shm_prefix(run_name);
+    let prefix = shm_prefix_in(run_name, domain);
     cfg.global.prefix = FileName::new(prefix.as_bytes())
         .map_err(|e| cfg_err(format!("prefix {prefix:?} rejected: {e:?}")))?;
     // iceoryx2 wants a trailing separator on the root path.
-    let root = format!("{}/", run_root(run_name).display());
+    let root = format!("{}/", run_root_in(run_name, domain).display());
     let root_path = Path::new(root.as_bytes())
         .map_err(|e| cfg_err(format!("root {root:?} rejected: {e:?}")))?;
     cfg.global.set_root_path(&root_path);
@@ -171,7 +244,7 @@ pub(crate) fn run_name_of(node: &Node) -> String {
     prefix
         .strip_prefix("px_")
         .and_then(|p| p.strip_suffix('.'))
-        .map(str::to_string)
+        .map(|p| p.split('+').next().unwrap_or(p).to_string())
         .unwrap_or(prefix)
 }
 
@@ -216,7 +289,7 @@ fn walk(dir: &StdPath, out: &mut Vec<PathBuf>) {
 /// with every file and directory below it (the root itself last). Empty for an invalid run
 /// name, and after [`remove_run_files`].
 pub fn leftover_files(run_name: &str) -> Vec<PathBuf> {
-    if validate_run_name(run_name).is_err() {
+    if iceoryx_config(run_name).is_err() {
         return Vec::new();
     }
     let mut out = shm_files(run_name);
@@ -335,7 +408,7 @@ pub fn leave_run(run_name: &str) -> Result<bool, ProtocolError> {
 /// root-path files belong together, removing them under a live process corrupts its state.
 /// An invalid run name is refused (`InvalidInput`), so a bad name can never widen the match.
 pub fn remove_run_files(run_name: &str) -> io::Result<usize> {
-    validate_run_name(run_name)
+    iceoryx_config(run_name)
         .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))?;
     let mut removed = 0;
     for path in shm_files(run_name) {
@@ -400,6 +473,22 @@ mod tests {
         assert_ne!(a.global.prefix, b.global.prefix);
         assert!(!shm_prefix("alpha_b").starts_with(&shm_prefix("alpha")));
         assert_eq!(a.global.root_path().to_string(), "/tmp/px/alpha/");
+    }
+
+    #[test]
+    fn domains_are_isolated() {
+        let a = iceoryx_config_in("alpha", None).unwrap();
+        let b = iceoryx_config_in("alpha", Some("h2")).unwrap();
+        assert_eq!(b.global.prefix.to_string(), "px_alpha+h2.");
+        assert_eq!(b.global.root_path().to_string(), "/tmp/px/alpha+h2/");
+        assert_ne!(a.global.prefix, b.global.prefix);
+        assert!(!shm_prefix_in("alpha", Some("h2")).starts_with(&shm_prefix_in("alpha", None)));
+        assert!(!shm_prefix_in("alpha", None).starts_with(&shm_prefix_in("alpha", Some("h2"))));
+        assert!(iceoryx_config_in("alpha", Some("a.b")).is_err());
+        assert!(iceoryx_config_in("alpha", Some("")).is_err());
+        let run = "r".repeat(MAX_RUN_NAME_LEN - 3);
+        assert!(iceoryx_config_in(&run, Some("ab")).is_ok());
+        assert!(iceoryx_config_in(&run, Some("abc")).is_err());
     }
 
     #[test]

@@ -51,6 +51,15 @@ pub mod names {
 
 /// Every service setting. Shared-memory cost of a pub-sub publisher: its data segment holds
 /// `max_subscribers * (buffer + borrowed) + history + max_loaned` chunks of the largest sample.
+///
+/// **The bridge** (a run across hosts, `bridge/`) takes, in each host's domain, one node, one
+/// publisher and one subscriber of every pub-sub service, one notifier and one listener of
+/// every event service (its tunnel's ports), plus a second node with one weights, run-spec and
+/// control subscriber and one listener of each event (its own wake-ups and its resend of the
+/// newest weights). Those fit the "tools" room of every limit below ([`EXTRA_PARTICIPANTS`],
+/// the spare publisher slots), with the one exception said at [`ROLLOUT_MAX_SUBSCRIBERS`].
+/// Remote actors do not count against the learner host's limits: they all arrive through the
+/// tunnel's one rollout publisher (see [`ROLLOUT_BUFFER`]).
 pub mod settings {
     use crate::MAX_ACTORS;
 
@@ -74,12 +83,22 @@ pub mod settings {
 
     /// Rollouts: publishers (every actor, a restarted actor, a fault-injection tool).
     pub const ROLLOUT_MAX_PUBLISHERS: usize = MAX_ACTORS as usize + 2;
-    /// Rollouts: subscribers (the learner, one tool).
+    /// Rollouts: subscribers (the learner, and one tool or the bridge's tunnel: a run that
+    /// spans hosts has no room for a tool on the learner's host).
     pub const ROLLOUT_MAX_SUBSCRIBERS: usize = 2;
-    /// Rollouts: queued samples per actor → subscriber connection. Safe overflow is off, so a
-    /// full queue makes the actor's send drop the rollout for that subscriber (it never blocks
+    /// Rollouts: queued samples per publisher → subscriber connection. Safe overflow is off, so
+    /// a full queue makes the actor's send drop the rollout for that subscriber (it never blocks
     /// by default; see [`crate::RolloutPublisher::with_send_timeout`]).
-    pub const ROLLOUT_BUFFER: usize = 8;
+    ///
+    /// Sized for the bridge (`bridge/`): on the learner's host every actor of the other hosts
+    /// arrives through the one publisher of the bridge's tunnel, so that one connection queues
+    /// what all remote actors sent while the learner trained. An actor has at most
+    /// `segments_per_version` rollouts (the fast preset: 2) of one policy version in flight,
+    /// so 64 holds at least one per actor of [`MAX_ACTORS`] and two each for 32 remote actors
+    /// (it was 8 before the bridge). Cost: every rollout publisher's data segment holds
+    /// `ROLLOUT_MAX_SUBSCRIBERS * (ROLLOUT_BUFFER + ROLLOUT_MAX_BORROWED) + 1` = 137 rollouts
+    /// (about 3.3 MB at the fast preset's 24 KB rollout), zeroed when the actor starts.
+    pub const ROLLOUT_BUFFER: usize = 64;
     /// Rollouts: [`crate::ValidRollout`]s the learner may hold at once **per actor**.
     pub const ROLLOUT_MAX_BORROWED: usize = 4;
 
