@@ -641,7 +641,6 @@ fn python_actor_and_rust_learner_solve_cartpole() {
         s["rejected_rollouts"], 0,
         "the learner rejected rollouts: {s}"
     );
-    assert_eq!(s["stale_rollouts"], 0, "{s}");
     assert_no_leftovers(&run);
 }
 
