@@ -9,11 +9,11 @@
 use anyhow::{Context, Result};
 use proxima_protocol::shutdown;
 use std::ffi::OsString;
-use std::process::{Child, Command};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 use super::bridge::{bridge_exit, BridgeChild, BridgeEvent};
-use super::{describe, exit_code, sibling_binary, signal, spawn, LaunchArgs};
+use super::{describe, exit_code, role_binary, sibling_binary, signal, spawn, LaunchArgs};
 
 struct Slot {
     id: u32,
@@ -72,7 +72,7 @@ pub(crate) fn run_join(args: &LaunchArgs) -> Result<i32> {
         eprintln!("launch: error: --join starts no learner: --resume and --run-dir belong to the learner's host");
         return Ok(exit_code::USAGE);
     }
-    let actor_bin = sibling_binary("actor")?;
+    let actor_bin = role_binary("actor")?;
     let bridge_bin = sibling_binary("bridge")?;
 
     shutdown::install();
@@ -107,7 +107,7 @@ pub(crate) fn run_join(args: &LaunchArgs) -> Result<i32> {
         );
     }
     let actor_cmd = |id: u32| {
-        let mut c = Command::new(&actor_bin);
+        let mut c = actor_bin.command();
         c.arg("--run")
             .arg(&run)
             .arg("--actor-id")

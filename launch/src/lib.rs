@@ -131,6 +131,50 @@ pub fn fresh_run_name() -> String {
     format!("run-{secs}-{}", std::process::id())
 }
 
+/// How launch starts a role (`learner`, `actor`): the binary of that name next to launch's
+/// own (the default), or one program that serves every role, given the role as its first
+/// argument (a program that registers its own environment, see `proxima-app`).
+#[derive(Clone, Debug)]
+pub struct RoleBinary {
+    pub program: PathBuf,
+    pub first_arg: Option<String>,
+}
+
+impl RoleBinary {
+    /// A command that starts the role; its arguments follow.
+    pub fn command(&self) -> Command {
+        let mut c = Command::new(&self.program);
+        if let Some(a) = &self.first_arg {
+            c.arg(a);
+        }
+        c
+    }
+}
+
+static MULTI_CALL: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+/// Makes launch start every role as `program ROLE ...` instead of the sibling binaries (for
+/// a program that registered its own environment and serves all roles). Call it before
+/// [`run`]; later calls are ignored.
+pub fn serve_roles_from(program: PathBuf) {
+    let _ = MULTI_CALL.set(program);
+}
+
+/// The role `name`: this program's own role when [`serve_roles_from`] was called, else the
+/// binary next to launch.
+fn role_binary(name: &str) -> Result<RoleBinary> {
+    if let Some(program) = MULTI_CALL.get() {
+        return Ok(RoleBinary {
+            program: program.clone(),
+            first_arg: Some(name.to_string()),
+        });
+    }
+    Ok(RoleBinary {
+        program: sibling_binary(name)?,
+        first_arg: None,
+    })
+}
+
 fn sibling_binary(name: &str) -> Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot find launch's own executable")?;
     let path = exe
@@ -253,8 +297,8 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         );
         return Ok(exit_code::USAGE);
     }
-    let learner_bin = sibling_binary("learner")?;
-    let actor_bin = sibling_binary("actor")?;
+    let learner_bin = role_binary("learner")?;
+    let actor_bin = role_binary("actor")?;
     let bridge_bin = if listening {
         Some(sibling_binary("bridge")?)
     } else {
@@ -264,7 +308,8 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         // Only libtorch can tell whether a GPU device works; ask the learner binary before
         // anything is started, so a device that cannot work is a bad argument, not a crash
         // restarted over and over.
-        let check = Command::new(&learner_bin)
+        let check = learner_bin
+            .command()
             .args([
                 "--run",
                 "device-check",
@@ -274,7 +319,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
             ])
             .stdout(std::process::Stdio::null())
             .output()
-            .with_context(|| format!("cannot run {}", learner_bin.display()))?;
+            .with_context(|| format!("cannot run {}", learner_bin.program.display()))?;
         if !check.status.success() {
             let why = String::from_utf8_lossy(&check.stderr);
             let why = why.trim().trim_start_matches("learner: error: ");
@@ -314,7 +359,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     }
 
     let learner_cmd = |resume: bool| {
-        let mut c = Command::new(&learner_bin);
+        let mut c = learner_bin.command();
         c.arg("--run")
             .arg(&run)
             .arg("--run-dir")
@@ -334,7 +379,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         c
     };
     let actor_cmd = |id: u32| {
-        let mut c = Command::new(&actor_bin);
+        let mut c = actor_bin.command();
         c.arg("--run")
             .arg(&run)
             .arg("--actor-id")
