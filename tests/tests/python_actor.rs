@@ -12,6 +12,7 @@
 //! - The forward pass: `HostPolicy` outputs on random weights and observations for several
 //!   architectures (the observation normaliser's among them), compared by
 //!   `python/tests/test_policy.py`.
+//! - The Python side's own tests (`python_unit_tests_pass`).
 //! - Training: one Python actor started by hand and the real Rust learner solve CartPole-v1
 //!   (Gymnasium's own implementation in the actor), with no rollout rejected.
 //!
@@ -424,6 +425,29 @@ fn write_json(dir: &TempDir, name: &str, v: &Value) -> PathBuf {
     let p = dir.path().join(name);
     std::fs::write(&p, serde_json::to_string(v).unwrap()).unwrap();
     p
+}
+
+/// The Python tests that need no Rust fixture: the run-spec codec, the collector on
+/// Gymnasium's environments (termination and truncation, final observations, seeding,
+/// clipping), the command line (exit codes, signals, a raising environment) against a
+/// stand-in learner, and the evaluator.
+#[test]
+fn python_unit_tests_pass() {
+    let out = pytest(
+        &[
+            "python/tests/test_spec.py",
+            "python/tests/test_collect.py",
+            "python/tests/test_cli.py",
+            "python/tests/test_evaluator.py",
+        ],
+        &[],
+    );
+    assert_pytest_passed("Python unit tests", &out);
+    assert!(
+        !out.stdout.contains("skipped"),
+        "a Python unit test was skipped:\n{}",
+        out.stdout
+    );
 }
 
 /// Every Python definition of the wire format equals what `proxima-protocol` says.
