@@ -767,3 +767,43 @@ fn python_actor_follows_a_restarted_learner() {
     );
     assert_no_leftovers(&run);
 }
+
+/// A few updates of the Rust learner on Gymnasium's Pendulum-v1 (a Gaussian policy: the
+/// behavior log-densities of unclipped samples are replayed by the learner) and Acrobot-v1
+/// (three actions, six observations) with one Python actor: nothing rejected, the budget
+/// ends the run (exit 3) and the actor exits 0.
+#[test]
+fn python_actor_serves_continuous_and_other_discrete_environments() {
+    for env in ["Pendulum-v1", "Acrobot-v1"] {
+        let dir = TempDir::new("pyenvs");
+        let run = unique_run("pyenvs");
+        let actor = spawn(
+            Command::new(python())
+                .args(["-m", "proxima_actor", "--run", &run, "--quiet"])
+                .args(["--learner-timeout", "60"])
+                .current_dir(workspace_root()),
+        );
+        let learner = spawn(
+            Command::new(bin("learner"))
+                .args(["--run", &run, "--actors", "1", "--quiet", "--env-id", env])
+                .args(["--max-updates", "3"])
+                .arg("--run-dir")
+                .arg(dir.path()),
+        );
+        let out = wait_with_timeout(learner, TRAIN_TIMEOUT);
+        let actor_out = wait_with_timeout(actor, Duration::from_secs(30));
+        assert_eq!(
+            out.code(),
+            Some(3),
+            "{env}: learner:\n{}\n{}\nPython actor:\n{}",
+            out.stdout,
+            out.stderr,
+            actor_out.stderr
+        );
+        assert_eq!(actor_out.code(), Some(0), "{env}: {}", actor_out.stderr);
+        let s = summary(dir.path());
+        assert_eq!(s["updates"], 3, "{env}: {s}");
+        assert_eq!(s["rejected_rollouts"], 0, "{env}: {s}");
+        assert_no_leftovers(&run);
+    }
+}
