@@ -157,7 +157,7 @@ define_config! {
     normalize_observations: bool,
     /// Scale rewards by the running standard deviation of the discounted return
     normalize_rewards: bool,
-    /// Mean return at which the task counts as solved (475 for CartPole-v1)
+    /// Mean return at which the task counts as solved (default: the environment's, e.g. 475 for CartPole-v1)
     reward_threshold: f64,
     /// Solved when: greedy_mean (greedy mean over eval_episodes fresh episodes) or rolling_test_mean (the tutorial's mean of the last n_trials test episodes)
     solved_criterion: SolvedCriterion,
@@ -188,11 +188,84 @@ define_config! {
 }
 
 impl PpoConfig {
-    /// The named preset.
+    /// The named preset, for CartPole-v1.
     pub fn preset(p: Preset) -> Self {
         match p {
             Preset::Fast => Self::fast(),
             Preset::Seed => Self::seed(),
+        }
+    }
+
+    /// The named preset for environment `env_id`: `fast` has settings of its own for each
+    /// classic-control task (chosen by measurement; README: "Presets per environment"),
+    /// `seed` is the tutorial's algorithm whatever the task. The solved threshold is the
+    /// environment's (Gymnasium's `reward_threshold`; -200 for Pendulum-v1, which has
+    /// none). An id the registry does not know gets CartPole-v1's settings, and validation
+    /// names the problem.
+    pub fn preset_for(p: Preset, env_id: &str) -> Self {
+        let mut c = Self::preset(p);
+        c.env_id = env_id.to_string();
+        if let Ok(env) = proxima_envs::make(env_id) {
+            c.reward_threshold = env.spec().reward_threshold;
+        }
+        if p == Preset::Fast {
+            c.tune_for_env();
+        }
+        c
+    }
+
+    /// The fast preset's per-environment settings (CartPole-v1 keeps the base ones).
+    fn tune_for_env(&mut self) {
+        match self.env_id.as_str() {
+            "Acrobot-v1" => {
+                self.num_envs = 16;
+                self.rollout_steps = 64;
+                self.batch_steps = 4096;
+                self.batch_size = 256;
+                self.gae_lambda = 0.94;
+                self.learning_rate = 1e-3;
+                self.normalize_observations = true;
+                self.max_env_steps = 1_000_000;
+            }
+            "MountainCar-v0" => {
+                self.num_envs = 16;
+                self.rollout_steps = 16;
+                self.batch_steps = 1024;
+                self.batch_size = 256;
+                self.gae_lambda = 0.98;
+                self.learning_rate = 1e-3;
+                self.entropy_coefficient = 0.0;
+                self.normalize_observations = true;
+                self.max_env_steps = 1_000_000;
+            }
+            "MountainCarContinuous-v0" => {
+                self.num_envs = 8;
+                self.rollout_steps = 64;
+                self.batch_steps = 2048;
+                self.batch_size = 256;
+                self.discount_factor = 0.999;
+                self.gae_lambda = 0.9;
+                self.learning_rate = 1e-3;
+                self.normalize_observations = true;
+                self.normalize_rewards = true;
+                self.log_std_init = 0.0;
+                self.max_env_steps = 200_000;
+            }
+            "Pendulum-v1" => {
+                self.num_envs = 8;
+                self.rollout_steps = 128;
+                self.batch_steps = 4096;
+                self.batch_size = 256;
+                self.ppo_steps = 10;
+                self.discount_factor = 0.9;
+                self.gae_lambda = 0.95;
+                self.learning_rate = 1e-3;
+                self.normalize_observations = true;
+                self.normalize_rewards = true;
+                self.log_std_init = 0.0;
+                self.max_env_steps = 500_000;
+            }
+            _ => {}
         }
     }
 
@@ -346,16 +419,13 @@ impl PpoConfig {
                 Err(msg())
             }
         }
-        check(
-            proxima_envs::KNOWN_ENVS.contains(&self.env_id.as_str()),
-            || {
-                format!(
-                    "env_id '{}' is not known; available: {}",
-                    self.env_id,
-                    proxima_envs::KNOWN_ENVS.join(", ")
-                )
-            },
-        )?;
+        check(proxima_envs::is_known(&self.env_id), || {
+            format!(
+                "env_id '{}' is not known; available: {}",
+                self.env_id,
+                proxima_envs::known_envs().join(", ")
+            )
+        })?;
         check(parse_device(&self.device).is_ok(), || {
             format!("device '{}' is not cpu, cuda or cuda:N", self.device)
         })?;
@@ -497,18 +567,29 @@ pub fn effective_config(
     file: Option<&std::path::Path>,
     flags: &PpoOverrides,
 ) -> Result<PpoConfig, String> {
-    let mut cfg = PpoConfig::preset(preset);
-    if let Some(path) = file {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read config file {}: {e}", path.display()))?;
-        let o = PpoConfig::overrides_from_toml(&text).map_err(|e| {
-            format!(
-                "config file {}: {}",
-                path.display(),
-                e.trim().replace('\n', " ")
-            )
-        })?;
-        cfg.apply(&o);
+    let from_file = match file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read config file {}: {e}", path.display()))?;
+            Some(PpoConfig::overrides_from_toml(&text).map_err(|e| {
+                format!(
+                    "config file {}: {}",
+                    path.display(),
+                    e.trim().replace('\n', " ")
+                )
+            })?)
+        }
+        None => None,
+    };
+    // The environment picks the preset's settings; the file and the flags go over them.
+    let env_id = flags
+        .env_id
+        .clone()
+        .or_else(|| from_file.as_ref().and_then(|o| o.env_id.clone()))
+        .unwrap_or_else(|| PpoConfig::preset(preset).env_id);
+    let mut cfg = PpoConfig::preset_for(preset, &env_id);
+    if let Some(o) = &from_file {
+        cfg.apply(o);
     }
     cfg.apply(flags);
     cfg.validate()

@@ -39,7 +39,10 @@ pub mod vec_env;
 
 pub use acrobot::Acrobot;
 pub use cartpole::CartPole;
-pub use env::{make, Env, EnvError, EnvSpec, StepResult, KNOWN_ENVS};
+pub use env::{
+    is_known, known_envs, make, register, Env, EnvError, EnvFactory, EnvSpec, StepResult,
+    KNOWN_ENVS,
+};
 pub use mountain_car::MountainCar;
 pub use mountain_car_continuous::MountainCarContinuous;
 pub use pendulum::Pendulum;

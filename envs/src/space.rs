@@ -23,6 +23,21 @@ impl Space {
         }
     }
 
+    /// Whether the space is `Discrete`.
+    #[inline]
+    pub fn is_discrete(&self) -> bool {
+        matches!(self, Space::Discrete { .. })
+    }
+
+    /// `n` of a `Discrete(n)` (0 for a `Box`).
+    #[inline]
+    pub fn n(&self) -> u64 {
+        match self {
+            Space::Discrete { n } => *n as u64,
+            Space::Box { .. } => 0,
+        }
+    }
+
     /// Whether `a` is an element of this space (`0 <= a < n`); always false for `Box`.
     #[inline]
     pub fn contains_discrete(&self, a: i64) -> bool {

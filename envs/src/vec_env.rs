@@ -12,11 +12,11 @@ use std::borrow::Cow;
 
 use crate::acrobot::Acrobot;
 use crate::cartpole::CartPole;
-use crate::env::{EnvError, EnvSpec};
+use crate::env::{Env, EnvError, EnvSpec};
 use crate::mountain_car::MountainCar;
 use crate::mountain_car_continuous::MountainCarContinuous;
 use crate::pendulum::Pendulum;
-use crate::space::Space;
+use crate::space::{Action, Space};
 
 /// One episode that ended (terminated or truncated) during the last step of a [`VecEnv`].
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -166,13 +166,74 @@ impl ContinuousMember for Pendulum {
 }
 
 /// The sub-environments, one typed vector per environment.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 enum Envs {
     CartPole(Vec<CartPole>),
     Acrobot(Vec<Acrobot>),
     MountainCar(Vec<MountainCar>),
     MountainCarContinuous(Vec<MountainCarContinuous>),
     Pendulum(Vec<Pendulum>),
+    /// A registered environment ([`crate::register`]), stepped through the [`Env`] trait.
+    Custom(CustomEnvs),
+}
+
+/// Registered environments: boxed, stepped one by one through [`Env::step`], with the
+/// episode length counted here (the trait does not report it).
+struct CustomEnvs {
+    envs: Vec<Box<dyn Env>>,
+    spec: EnvSpec,
+    elapsed: Vec<u32>,
+}
+
+impl std::fmt::Debug for CustomEnvs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "CustomEnvs({} x {})", self.envs.len(), self.spec.id)
+    }
+}
+
+impl CustomEnvs {
+    fn reset(&mut self, obs: &mut [f32], seed: Option<u64>) {
+        let d = self.spec.observation_space.dim();
+        for (i, (env, row)) in self
+            .envs
+            .iter_mut()
+            .zip(obs.chunks_exact_mut(d))
+            .enumerate()
+        {
+            row.copy_from_slice(env.reset(seed.map(|s| s.wrapping_add(i as u64))));
+            self.elapsed[i] = 0;
+        }
+    }
+
+    /// Steps env `i` with `action`, writes its outputs into `b`, resets it when the episode
+    /// ended.
+    fn step_one(&mut self, i: usize, action: Action<'_>, b: &mut Buffers) -> Result<(), EnvError> {
+        let d = self.spec.observation_space.dim();
+        let row = i * d..(i + 1) * d;
+        let env = &mut self.envs[i];
+        let r = env.step(action)?;
+        b.final_obs[row.clone()].copy_from_slice(r.obs);
+        b.rewards[i] = r.reward as f32;
+        b.rewards_f64[i] = r.reward;
+        b.terminated[i] = r.terminated;
+        b.truncated[i] = r.truncated;
+        b.returns[i] += r.reward;
+        self.elapsed[i] += 1;
+        if r.terminated || r.truncated {
+            b.finished.push(EpisodeStats {
+                env_index: i,
+                episode_return: b.returns[i],
+                length: self.elapsed[i],
+            });
+            b.returns[i] = 0.0;
+            self.elapsed[i] = 0;
+            let first = env.reset(None);
+            b.obs[row].copy_from_slice(first);
+        } else {
+            b.obs[row].copy_from_slice(&b.final_obs[i * d..(i + 1) * d]);
+        }
+        Ok(())
+    }
 }
 
 /// Runs `$body` with `$v` bound to the typed vector of whichever arm `$envs` is.
@@ -184,6 +245,7 @@ macro_rules! each {
             Envs::MountainCar($v) => $body,
             Envs::MountainCarContinuous($v) => $body,
             Envs::Pendulum($v) => $body,
+            Envs::Custom(_) => unreachable!("custom environments are handled apart"),
         }
     };
 }
@@ -337,7 +399,7 @@ fn bad_continuous(spec: &EnvSpec, actions: &[f32], num_envs: usize) -> EnvError 
 }
 
 /// E environments with automatic reset. Buffers are row-major `[E * obs_dim]` / `[E]`.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct VecEnv {
     envs: Envs,
     buf: Buffers,
@@ -358,9 +420,25 @@ impl VecEnv {
             MountainCar::ID => Envs::MountainCar(fresh(num_envs)),
             MountainCarContinuous::ID => Envs::MountainCarContinuous(fresh(num_envs)),
             Pendulum::ID => Envs::Pendulum(fresh(num_envs)),
-            _ => return Err(EnvError::UnknownEnv { id: id.to_owned() }),
+            _ => {
+                let factory = crate::env::registered(id)
+                    .ok_or_else(|| EnvError::UnknownEnv { id: id.to_owned() })?;
+                let envs: Vec<Box<dyn Env>> = (0..num_envs).map(|_| factory()).collect();
+                let spec = envs
+                    .first()
+                    .map(|e| e.spec().clone())
+                    .unwrap_or_else(|| factory().spec().clone());
+                Envs::Custom(CustomEnvs {
+                    envs,
+                    spec,
+                    elapsed: vec![0; num_envs],
+                })
+            }
         };
-        let d = each!(&envs, v => obs_dim_of(v));
+        let d = match &envs {
+            Envs::Custom(c) => c.spec.observation_space.dim(),
+            typed => each!(typed, v => obs_dim_of(v)),
+        };
         Ok(VecEnv {
             envs,
             buf: Buffers {
@@ -385,7 +463,10 @@ impl VecEnv {
     /// Length of one observation row (`spec().observation_space.dim()`).
     #[inline]
     pub fn obs_dim(&self) -> usize {
-        each!(&self.envs, v => obs_dim_of(v))
+        match &self.envs {
+            Envs::Custom(c) => c.spec.observation_space.dim(),
+            typed => each!(typed, v => obs_dim_of(v)),
+        }
     }
 
     /// Values per action: 1 for a discrete action space (one index), the Box's dimension for
@@ -396,7 +477,10 @@ impl VecEnv {
     }
 
     pub fn spec(&self) -> &EnvSpec {
-        each!(&self.envs, v => spec_of(v))
+        match &self.envs {
+            Envs::Custom(c) => &c.spec,
+            typed => each!(typed, v => spec_of(v)),
+        }
     }
 
     /// Resets all; env i is seeded with seed.wrapping_add(i) when Some (None continues each
@@ -404,7 +488,10 @@ impl VecEnv {
     /// episodes; `final_observations()` equals the returned observations.
     pub fn reset(&mut self, seed: Option<u64>) -> &[f32] {
         let obs = &mut self.buf.obs;
-        each!(&mut self.envs, v => reset_all(v, obs, seed));
+        match &mut self.envs {
+            Envs::Custom(c) => c.reset(obs, seed),
+            typed => each!(typed, v => reset_all(v, obs, seed)),
+        }
         let b = &mut self.buf;
         b.final_obs.copy_from_slice(&b.obs);
         b.rewards.fill(0.0);
@@ -441,6 +528,14 @@ impl VecEnv {
             Envs::CartPole(v) if valid(CartPole::N) => step_discrete_all(v, actions, b),
             Envs::Acrobot(v) if valid(Acrobot::N) => step_discrete_all(v, actions, b),
             Envs::MountainCar(v) if valid(MountainCar::N) => step_discrete_all(v, actions, b),
+            Envs::Custom(c)
+                if c.spec.action_space.is_discrete() && valid(c.spec.action_space.n()) =>
+            {
+                b.finished.clear();
+                for (i, &a) in actions.iter().enumerate() {
+                    c.step_one(i, Action::Discrete(a), b)?;
+                }
+            }
             _ => return Err(bad_discrete(self.spec(), actions, n)),
         }
         Ok(())
@@ -480,6 +575,19 @@ impl VecEnv {
             Envs::Pendulum(v) if valid(Pendulum::LOW, Pendulum::HIGH) => {
                 step_continuous_all(v, actions, b)
             }
+            Envs::Custom(c)
+                if !c.spec.action_space.is_discrete()
+                    && actions.len() == n * c.spec.action_space.dim()
+                    && actions
+                        .chunks_exact(c.spec.action_space.dim())
+                        .all(|a| c.spec.action_space.contains_continuous(a)) =>
+            {
+                b.finished.clear();
+                let d = c.spec.action_space.dim();
+                for (i, a) in actions.chunks_exact(d).enumerate() {
+                    c.step_one(i, Action::Continuous(a), b)?;
+                }
+            }
             _ => return Err(bad_continuous(self.spec(), actions, n)),
         }
         Ok(())
@@ -503,7 +611,10 @@ impl VecEnv {
     /// float32 values (CartPole-v1, Acrobot-v1, MountainCar-v0) the f32 rewards widened, in
     /// a new vector (the stepping loop does not keep a second copy for them).
     pub fn rewards_f64(&self) -> Cow<'_, [f64]> {
-        let f32_rewards = each!(&self.envs, v => f32_rewards_of(v));
+        let f32_rewards = match &self.envs {
+            Envs::Custom(_) => false,
+            typed => each!(typed, v => f32_rewards_of(v)),
+        };
         if f32_rewards {
             Cow::Owned(self.buf.rewards.iter().map(|&r| r as f64).collect())
         } else {
@@ -559,16 +670,21 @@ impl VecEnv {
             Envs::MountainCar(v) => EnvRef::MountainCar(&v[i]),
             Envs::MountainCarContinuous(v) => EnvRef::MountainCarContinuous(&v[i]),
             Envs::Pendulum(v) => EnvRef::Pendulum(&v[i]),
+            Envs::Custom(c) => panic!("env_ref: {} is a registered environment", c.spec.id),
         }
     }
 
     /// Steps sub-environment `i` has taken since its last reset. Panics if `i >= num_envs()`.
     pub fn elapsed_steps(&self, i: usize) -> u32 {
-        each!(&self.envs, v => v[i].elapsed())
+        match &self.envs {
+            Envs::Custom(c) => c.elapsed[i],
+            typed => each!(typed, v => v[i].elapsed()),
+        }
     }
 
     /// The internal state of sub-environment `i` as float64 (each environment's `state()`).
-    /// Panics if `i >= num_envs()`.
+    /// Panics if `i >= num_envs()` or the environment is a registered one (the [`Env`]
+    /// trait does not expose a state).
     pub fn state(&self, i: usize) -> Vec<f64> {
         each!(&self.envs, v => v[i].state_vec())
     }

@@ -32,6 +32,7 @@
 //!   its inline evaluation, checkpoints.
 //! - [`in_process`]: in-process training (collector and update in one process).
 //! - [`service`]: the learner process of a distributed run (over `proxima_protocol`).
+//! - [`cli`]: the learner's command line (the `learner` binary is `cli::main`).
 
 pub mod advantage;
 pub mod analytic;
@@ -39,6 +40,7 @@ pub mod background_eval;
 pub mod batch;
 pub mod behavior_check;
 pub mod checkpoint;
+pub mod cli;
 pub mod distribution;
 pub mod evaluate;
 pub mod in_process;
