@@ -240,6 +240,7 @@ fn actor_refuses_a_mismatched_run_spec() {
         shared_backbone: false,
         init: proxima_policy::InitScheme::Orthogonal,
         log_std_init: 0.0,
+        normalize_observations: false,
     };
     let spec = proxima_protocol::RunSpec {
         protocol_version: proxima_protocol::PROTOCOL_VERSION,
