@@ -16,7 +16,7 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 #: ``proxima_protocol::PROTOCOL_VERSION``.
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 
 #: ``proxima_protocol::MAX_ACTORS``.
 MAX_ACTORS = 64

@@ -83,6 +83,9 @@ def test_run_isolation(rust):
     r = rust["run"]
     assert runmod.shm_prefix(r["name"]) == r["shm_prefix"]
     assert str(runmod.run_root(r["name"])) == r["run_root"]
+    assert runmod.shm_prefix(r["name"], r["domain"]) == r["domain_shm_prefix"]
+    assert str(runmod.run_root(r["name"], r["domain"])) == r["domain_run_root"]
+    assert runmod.DOMAIN_ENV == r["domain_env"]
     assert runmod.MAX_RUN_NAME_LEN == r["max_run_name_len"] == specmod.MAX_RUN_NAME_LEN
     assert runmod.MAX_NODE_NAME_LEN == r["max_node_name_len"]
 

@@ -256,6 +256,9 @@ fn wire_description() -> Value {
             json!({"hex": hex(&bytes), "fields": serde_json::to_value(s).unwrap()})
         })
         .collect();
+    let domain_root = proxima_protocol::run_root_in("demo_1-x", Some("h2"))
+        .display()
+        .to_string();
     use proxima_protocol::stop_reason;
     let stop_reasons: serde_json::Map<String, Value> = (0..5)
         .map(|r| (r.to_string(), json!(stop_reason::name(r))))
@@ -279,8 +282,12 @@ fn wire_description() -> Value {
         },
         "run": {
             "name": "demo_1-x",
-            "shm_prefix": proxima_protocol::shm_prefix("demo_1-x"),
-            "run_root": proxima_protocol::run_root("demo_1-x").display().to_string(),
+            "shm_prefix": proxima_protocol::shm_prefix_in("demo_1-x", None),
+            "run_root": proxima_protocol::run_root_in("demo_1-x", None).display().to_string(),
+            "domain": "h2",
+            "domain_shm_prefix": proxima_protocol::shm_prefix_in("demo_1-x", Some("h2")),
+            "domain_run_root": domain_root,
+            "domain_env": proxima_protocol::DOMAIN_ENV,
             "max_run_name_len": proxima_protocol::MAX_RUN_NAME_LEN,
             "max_node_name_len": proxima_protocol::MAX_NODE_NAME_LEN,
         },
