@@ -711,17 +711,12 @@ fn python_actor_gives_up_without_a_learner() {
 fn python_actor_follows_a_restarted_learner() {
     let dir = TempDir::new("pyrestart");
     let run = unique_run("pyrestart");
+    // Through the venv's console script, the program launch would start: the same flags
+    // as the Rust actor's.
     let actor = spawn(
-        Command::new(python())
-            .args([
-                "-m",
-                "proxima_actor",
-                "--run",
-                &run,
-                "--learner-timeout",
-                "120",
-            ])
-            .current_dir(workspace_root()),
+        Command::new(python().with_file_name("proxima-actor"))
+            .args(["--run", &run, "--actor-id", "0", "--learner-timeout", "120"])
+            .current_dir(std::env::temp_dir()),
     );
     let learner = |extra: &[&str]| {
         let mut c = Command::new(bin("learner"));
