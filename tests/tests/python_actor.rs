@@ -14,7 +14,8 @@
 //!   `python/tests/test_policy.py`.
 //! - The Python side's own tests (`python_unit_tests_pass`).
 //! - Training: one Python actor started by hand and the real Rust learner solve CartPole-v1
-//!   (Gymnasium's own implementation in the actor), with no rollout rejected.
+//!   (Gymnasium's own implementation in the actor), with no rollout rejected; the saved
+//!   policy, run by `python -m proxima_actor.evaluator`, plays Gymnasium's CartPole-v1.
 //!
 //! Each test first runs `scripts/python-actor-env`, which creates `python/.venv/` from PyPI
 //! the first time (iceoryx2 0.9.3, gymnasium 1.4.0 with MuJoCo, numpy, pytest; about 30 s);
@@ -629,11 +630,12 @@ fn python_actor_and_rust_learner_solve_cartpole() {
             .args(["--learner-timeout", "120"])
             .current_dir(workspace_root()),
     );
-    // Wait until the actor's node and services exist, so that Python created them.
+    // Wait until the actor's node and its four services exist (run spec, control, weights,
+    // weights_ready), so that Python created them.
     let services = proxima_protocol::run_root(&run).join("services");
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(30)
-        && std::fs::read_dir(&services).map_or(0, |d| d.count()) < 5
+        && std::fs::read_dir(&services).map_or(0, |d| d.count()) < 4
     {
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -673,6 +675,24 @@ fn python_actor_and_rust_learner_solve_cartpole() {
         "the learner rejected rollouts: {s}"
     );
     assert_no_leftovers(&run);
+    // The saved policy, read and run by the Python side, plays Gymnasium's CartPole-v1 (450:
+    // a margin under the 475 the learner confirmed on 400 other episodes).
+    let out = proxima_tests::run(
+        Command::new(python())
+            .args(["-m", "proxima_actor.evaluator", "--episodes", "100"])
+            .arg("--checkpoint")
+            .arg(dir.path())
+            .current_dir(workspace_root()),
+        PYTEST_TIMEOUT,
+    );
+    assert_eq!(out.code(), Some(0), "{}\n{}", out.stdout, out.stderr);
+    let mean: f64 = out
+        .stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("mean return:"))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no 'mean return:' line in:\n{}", out.stdout));
+    assert!(mean >= 450.0, "mean {mean}:\n{}", out.stdout);
 }
 
 /// Without a learner the Python actor gives up after --learner-timeout with a clear
