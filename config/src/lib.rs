@@ -241,7 +241,7 @@ impl PpoConfig {
             "MountainCarContinuous-v0" => {
                 self.num_envs = 8;
                 self.rollout_steps = 64;
-                self.batch_steps = 2048;
+                self.batch_steps = 1024;
                 self.batch_size = 256;
                 self.discount_factor = 0.999;
                 self.gae_lambda = 0.9;
@@ -254,9 +254,10 @@ impl PpoConfig {
             "Pendulum-v1" => {
                 self.num_envs = 8;
                 self.rollout_steps = 128;
-                self.batch_steps = 4096;
+                self.batch_steps = 2048;
                 self.batch_size = 256;
                 self.ppo_steps = 10;
+                self.anneal_lr = false;
                 self.discount_factor = 0.9;
                 self.gae_lambda = 0.95;
                 self.learning_rate = 1e-3;
@@ -630,6 +631,8 @@ pub mod files {
     pub const CHECKPOINT_DIR: &str = "checkpoint";
     /// The counters inside the checkpoint folder.
     pub const STATE_FILE: &str = "state.json";
+    /// TensorBoard's event files (the same rows as the metrics file).
+    pub const TENSORBOARD_DIR: &str = "tensorboard";
 }
 
 #[cfg(test)]

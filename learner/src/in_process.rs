@@ -52,7 +52,7 @@ pub fn train_in_process(
         }
         maybe_checkpoint(cfg, run_dir, &updater, &log)?;
     };
-    log.flush_rows()?;
+    log.close_files()?;
     if !quiet {
         log.finish_bar();
         println!("{}", log.final_line(&reason));

@@ -98,6 +98,42 @@ const CSV_COLUMNS: &[&str] = &[
     "stale_rollouts",
 ];
 
+/// The TensorBoard scalars of one row, tagged as Stable-Baselines3 tags its logs (its
+/// `rollout/`, `eval/`, `train/` and `time/` groups; `train/entropy_loss` is minus the
+/// entropy, as there), plus proxima's own counters under the same groups. The x axis is
+/// environment steps. Evaluation scalars only where the row's update was evaluated.
+pub fn tensorboard_scalars(row: &MetricsRow) -> Vec<(&'static str, f32)> {
+    let m = &row.update_metrics;
+    let mut v = vec![
+        ("rollout/ep_rew_mean", row.train_return_mean as f32),
+        ("rollout/policy_lag", row.policy_lag as f32),
+        ("rollout/rejected_rollouts", row.rejected_rollouts as f32),
+        ("rollout/stale_rollouts", row.stale_rollouts as f32),
+        ("train/policy_gradient_loss", m.policy_loss as f32),
+        ("train/value_loss", m.value_loss as f32),
+        ("train/entropy_loss", -m.entropy as f32),
+        ("train/approx_kl", m.approx_kl as f32),
+        ("train/clip_fraction", m.clip_fraction as f32),
+        ("train/explained_variance", m.explained_variance as f32),
+        ("train/grad_norm", m.grad_norm as f32),
+        ("train/learning_rate", m.learning_rate as f32),
+        ("train/n_epochs", m.epochs as f32),
+        ("time/fps", row.steps_per_second as f32),
+        ("time/time_elapsed", row.wall_seconds as f32),
+        ("time/iterations", row.update as f32),
+    ];
+    if row.test_episodes > 0 {
+        v.push(("eval/mean_reward", row.test_return as f32));
+        v.push(("eval/n_episodes", row.test_episodes as f32));
+        v.push(("eval/complete", row.test_complete as f32));
+    }
+    if row.test_return_rolling.is_finite() {
+        v.push(("eval/mean_reward_rolling", row.test_return_rolling as f32));
+    }
+    v.retain(|(_, x)| x.is_finite());
+    v
+}
+
 impl MetricsRow {
     fn csv_line(&self) -> String {
         let m = &self.update_metrics;
@@ -191,6 +227,8 @@ pub struct RunLog {
     pub solved_at: Option<(u64, u64)>,
     pub counters: RunCounters,
     csv: Option<BufWriter<File>>,
+    /// The TensorBoard event files beside metrics.csv (same rows, x = environment steps).
+    tensorboard: Option<proxima_tensorboard::EventWriter>,
     /// Rows not yet written: those from the update whose evaluation is still running on.
     pending_rows: std::collections::VecDeque<MetricsRow>,
     /// The update whose evaluation runs in the background, if one does.
@@ -238,6 +276,7 @@ impl RunLog {
             solved_at: None,
             counters: RunCounters::default(),
             csv,
+            tensorboard: None,
             pending_rows: Default::default(),
             awaiting_eval: None,
             latest_eval: None,
@@ -245,6 +284,11 @@ impl RunLog {
             quiet,
             bar: progress_bar(cfg, quiet),
         })
+    }
+
+    /// Writes every row from now on to TensorBoard's event files too.
+    pub fn set_tensorboard(&mut self, writer: proxima_tensorboard::EventWriter) {
+        self.tensorboard = Some(writer);
     }
 
     /// Continues the counters and histories of a checkpoint (a resumed run): this process is
@@ -381,12 +425,29 @@ impl RunLog {
             if let Some(w) = &mut self.csv {
                 writeln!(w, "{}", row.csv_line())?;
             }
+            if let Some(tb) = &mut self.tensorboard {
+                tb.add_scalars(
+                    row.env_steps as i64,
+                    proxima_tensorboard::unix_time_now(),
+                    &tensorboard_scalars(&row),
+                )
+                .map_err(std::io::Error::other)?;
+            }
             if !self.quiet && row.update % self.cfg.print_interval as u64 == 0 {
                 self.print(&self.progress_line(&row));
             }
         }
         if let Some(w) = &mut self.csv {
             w.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes everything buffered, the TensorBoard files included (the end of a run).
+    pub fn close_files(&mut self) -> std::io::Result<()> {
+        self.flush_rows()?;
+        if let Some(tb) = self.tensorboard.take() {
+            tb.close().map_err(std::io::Error::other)?;
         }
         Ok(())
     }

@@ -438,7 +438,7 @@ impl<'a> Learner<'a> {
         // Tell the actors first, so they stop stepping while the checkpoint is written.
         self.control.send_stop(0)?;
         drop(self.background.take());
-        self.log.flush_rows()?;
+        self.log.close_files()?;
         if let Some(job) = &self.solved_snapshot {
             // Keep the policy that was judged solved, not the one trained since.
             self.updater.policy.load_flat(&job.weights)?;

@@ -67,8 +67,9 @@ pub fn start_run(
             checkpoint::restore_updater(&mut updater, &loaded)?;
             resumed = Some(loaded);
         } else {
-            // A fresh start in a used directory starts a fresh metrics file.
+            // A fresh start in a used directory starts fresh metrics files.
             let _ = std::fs::remove_file(dir.join(files::METRICS_FILE));
+            let _ = std::fs::remove_dir_all(dir.join(files::TENSORBOARD_DIR));
         }
     } else if resume {
         anyhow::bail!("resuming needs a run directory");
@@ -78,6 +79,17 @@ pub fn start_run(
         run_dir.map(|d| d.join(files::METRICS_FILE)).as_deref(),
         quiet,
     )?;
+    if let Some(dir) = run_dir {
+        let tb_dir = dir.join(files::TENSORBOARD_DIR);
+        let writer = match &resumed {
+            // Events after the checkpoint are cut as metrics.csv's rows are, then appended.
+            Some(l) => proxima_tensorboard::truncate_after(&tb_dir, l.state.env_steps as i64)
+                .and_then(|_| proxima_tensorboard::EventWriter::resume(&tb_dir)),
+            None => proxima_tensorboard::EventWriter::create(&tb_dir),
+        }
+        .with_context(|| format!("TensorBoard files in {}", tb_dir.display()))?;
+        log.set_tensorboard(writer);
+    }
     if let Some(l) = &resumed {
         log.restore(&l.state);
         if !quiet {
