@@ -1,11 +1,13 @@
 //! Evaluation on a thread of its own, so that training never waits for it.
 //!
 //! In an asynchronous run the learner hands a snapshot of the weights to this thread after
-//! an update and goes on training; the thread plays the greedy episodes with the
+//! an update and goes on training the next; the thread plays the greedy episodes with the
 //! plain-Rust evaluator ([`HostPolicy`]) and sends the result back. At most one evaluation
-//! runs at a time: when the thread is busy the update is not evaluated, and the next
-//! update is. When a result says "solved", the learner stops and keeps the evaluated
-//! snapshot, so the saved policy is exactly the one that was judged.
+//! runs at a time, and the learner waits for it before it hands over the next snapshot
+//! ([`BackgroundEvaluator::wait_result`]): every snapshot is judged, as in a synchronous
+//! run, and training is never more than one update ahead of the judgement. When a result
+//! says "solved", the learner stops and keeps the evaluated snapshot, so the saved policy
+//! is exactly the one that was judged.
 //!
 //! Synchronous and in-process runs evaluate inline instead, so that their stopping point
 //! does not depend on timing.
@@ -106,6 +108,16 @@ impl BackgroundEvaluator {
             }
             _ => false,
         }
+    }
+
+    /// Waits for the running evaluation and returns it (`None` when none runs).
+    pub fn wait_result(&mut self) -> Option<EvalDone> {
+        if !self.busy {
+            return None;
+        }
+        let done = self.results.recv().ok()?;
+        self.busy = false;
+        Some(done)
     }
 
     /// The finished evaluation, if one is ready (never blocks).

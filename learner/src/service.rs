@@ -389,8 +389,16 @@ impl<'a> Learner<'a> {
         )?;
         self.ctx.current_policy_version = self.version;
         let update = self.log.updates + 1;
-        let hand_over = self.background.as_ref().is_some_and(|bg| !bg.is_busy())
-            && update % self.cfg.eval_interval as u64 == 0;
+        let due = self.background.is_some() && update % self.cfg.eval_interval as u64 == 0;
+        if due {
+            // The previous snapshot's judgement first: training stays at most one update
+            // ahead of it, so a run stops within one update of the snapshot that solved it,
+            // and every due snapshot is judged.
+            if let Some(done) = self.background.as_mut().and_then(|bg| bg.wait_result()) {
+                self.record_judgement(done)?;
+            }
+        }
+        let hand_over = due && self.solved_snapshot.is_none();
         if hand_over {
             // Its row waits for the result, so metrics.csv records it against this update.
             self.log.await_eval(update);
@@ -408,12 +416,20 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    /// Records a finished background evaluation against the update it judged; `Solved`
-    /// when it judged the policy solved (synchronous runs decide inline, in the update).
+    /// Records a finished background evaluation, if one is ready, against the update it
+    /// judged; `Solved` once one judged its snapshot solved (synchronous runs decide inline,
+    /// in the update).
     fn collect_evaluation(&mut self) -> Result<Option<StopReason>> {
-        let Some(done) = self.background.as_mut().and_then(|bg| bg.try_result()) else {
-            return Ok(None);
-        };
+        if self.solved_snapshot.is_none() {
+            if let Some(done) = self.background.as_mut().and_then(|bg| bg.try_result()) {
+                self.record_judgement(done)?;
+            }
+        }
+        Ok(self.solved_snapshot.is_some().then_some(StopReason::Solved))
+    }
+
+    /// Records one background evaluation; keeps its snapshot when it judged it solved.
+    fn record_judgement(&mut self, done: crate::background_eval::EvalDone) -> Result<()> {
         let result = done
             .result
             .map_err(|e| anyhow::anyhow!("evaluation failed: {e}"))?;
@@ -421,9 +437,8 @@ impl<'a> Learner<'a> {
         self.log.add_eval(done.job.update, result)?;
         if solved {
             self.solved_snapshot = Some(done.job);
-            return Ok(Some(StopReason::Solved));
         }
-        Ok(None)
+        Ok(())
     }
 
     /// Writes a checkpoint when one is due.
