@@ -234,6 +234,18 @@ pub fn run_bridge(opts: &BridgeOptions) -> Result<BridgeExit> {
         .get()
         .cloned()
         .context("the tunnel's backend has no Zenoh session")?;
+    // All six services exist, and are tunneled, before anything of the run flows: a service
+    // the tunnel found only later would lose what was sent on it meanwhile (an actor's first
+    // rollouts, which it does not send again, would leave the learner waiting for ever).
+    let run_services = RunServices::open(&node)?;
+    local.sync().map_err(|e| anyhow!(e))?;
+    tunnel
+        .discover()
+        .map_err(|e| anyhow!("tunnel discovery: {e}"))?;
+    let tunneled = tunnel.tunneled_services().len();
+    if tunneled < crate::services::RunService::ALL.len() {
+        bail!("the tunnel carries {tunneled} of the run's 6 services after its first discovery");
+    }
     let zid = session.zid().to_string();
 
     // Actor ids and presence.
@@ -340,6 +352,7 @@ pub fn run_bridge(opts: &BridgeOptions) -> Result<BridgeExit> {
     drop(_queryable);
     drop(tunnel);
     drop(local);
+    drop(run_services);
     let _ = session.close().wait();
     drop(node);
     Ok(exit)
@@ -370,6 +383,15 @@ fn drive(
     let mut next_report = opts.report_every.map(|d| start + d);
     let mut report_base: BTreeMap<String, u64> = BTreeMap::new();
     let mut recheck = false;
+    if let Some(k) = keeper.as_deref_mut() {
+        for s in crate::services::RunService::ALL {
+            if let Some(c) = local.config(s) {
+                if let Err(e) = k.attach(session, s, c) {
+                    throttle.warn("keeper", || e);
+                }
+            }
+        }
+    }
     loop {
         let now = Instant::now();
         let hosts_present = lock(shared).present().count();
@@ -527,7 +549,18 @@ fn drive(
 
         if let Some(at) = next_report {
             if now >= at {
-                let rows = host_rows(&lock(shared), &shared.snapshot());
+                let counters = shared.snapshot();
+                let rows = host_rows(&lock(shared), &counters);
+                if side == Side::Remote {
+                    let mine: u64 = counters.per_actor.values().map(|c| c.rollouts).sum();
+                    say(
+                        opts,
+                        format!(
+                            "sent {} samples ({mine} rollouts of this host's actors), received {}, refused {:?}",
+                            counters.sent, counters.received, counters.refused
+                        ),
+                    );
+                }
                 say(
                     opts,
                     format!(
@@ -553,5 +586,34 @@ fn drive(
             timeout = timeout.min(Duration::from_millis(1));
         }
         recheck = wake.wait(timeout);
+    }
+}
+
+/// The run's six services, opened (created if need be) by the bridge itself with the
+/// protocol's settings and held for its lifetime.
+struct RunServices {
+    _factories: (
+        proxima_protocol::services::RunSpecService,
+        proxima_protocol::services::WeightsService,
+        proxima_protocol::services::ControlService,
+        proxima_protocol::services::RolloutsService,
+        proxima_protocol::services::EventService,
+        proxima_protocol::services::EventService,
+    ),
+}
+
+impl RunServices {
+    fn open(node: &proxima_protocol::Node) -> Result<Self> {
+        use proxima_protocol::services::*;
+        Ok(RunServices {
+            _factories: (
+                open_run_spec_service(node)?,
+                open_weights_service(node)?,
+                open_control_service(node)?,
+                open_rollouts_service(node)?,
+                open_rollout_ready_service(node)?,
+                open_weights_ready_service(node)?,
+            ),
+        })
     }
 }

@@ -94,6 +94,9 @@ pub(crate) fn run_join(args: &LaunchArgs) -> Result<i32> {
         )
         .into(),
     ]);
+    if !args.quiet {
+        bargs.extend([OsString::from("--report-secs"), "10".into()]);
+    }
     if let Some(b) = args.actor_id_base {
         bargs.extend([OsString::from("--actor-id-base"), b.to_string().into()]);
     }

@@ -109,7 +109,7 @@ pub struct LaunchArgs {
     /// Restarts of the bridge before launch gives up on the run
     #[arg(long, default_value_t = 20)]
     pub max_bridge_restarts: u32,
-    /// With --listen: stop the run (cleanly, checkpoint kept) after this many seconds without an update, e.g. when every other host is gone (0: never)
+    /// With --listen: stop the run (cleanly, checkpoint kept) after this many seconds without an update, counted from the first update, e.g. when every other host is gone (0: never)
     #[arg(long, default_value_t = 120.0)]
     pub stall_timeout: f64,
     /// With --join: give up after this many seconds without the learner's host
@@ -439,6 +439,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     };
     let metrics_file = run_dir.join(proxima_config::files::METRICS_FILE);
     let mut progress = (0u64, Instant::now());
+    let mut progress_changes = 0u32;
     let mut stalled = false;
 
     let mut learner_status: Option<ExitStatus> = None;
@@ -571,14 +572,18 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                 _ => {}
             }
             // A run whose updates stopped (every other host gone, nobody rejoining) ends
-            // cleanly on the deadline instead of waiting for ever.
+            // cleanly on the deadline instead of waiting for ever. Counted from the first
+            // update (the file's second change; the first is its header): before it, the
+            // other hosts may still be starting.
             let len = std::fs::metadata(&metrics_file)
                 .map(|m| m.len())
                 .unwrap_or(0);
             if len != progress.0 || learner.is_none() {
+                progress_changes += u32::from(len != progress.0);
                 progress = (len, now);
             }
             if args.stall_timeout > 0.0
+                && progress_changes >= 2
                 && !stalled
                 && forwarded_at.is_none()
                 && now.duration_since(progress.1).as_secs_f64() > args.stall_timeout
