@@ -1,7 +1,10 @@
-"""Python reference systems ("peers") for proxima's benchmark: one training run on CartPole-v1.
+"""Python reference systems ("peers") for proxima's benchmark: one training run.
 
-    scripts/peers --system tutorial|sb3|cleanrl --seed S [--max-steps N] [--eval-every 1024]
-                  [--eval-episodes 100] [--threshold 475]
+    scripts/peers --system tutorial|sb3|cleanrl --seed S [--env-id CartPole-v1] [--max-steps N]
+                  [--eval-every N] [--eval-episodes 100] [--threshold T]
+
+tutorial and cleanrl train CartPole-v1 only; sb3 trains any of the five classic-control
+tasks with rl-baselines3-zoo's PPO hyperparameters (ZOO_PPO below).
 
 Trains one run and prints exactly one JSON line on stdout; progress goes to stderr. Exit 0
 whether or not the run solved the task, 1 (with a one-line message) on a failure, 2 on bad
@@ -16,6 +19,58 @@ import time
 
 SYSTEMS = ("tutorial", "sb3", "cleanrl")
 ENV_ID = "CartPole-v1"
+
+# Solved thresholds, as proxima's presets use them: Gymnasium's reward_threshold, and -200
+# for Pendulum-v1, which has none (proxima's choice).
+THRESHOLDS = {
+    "CartPole-v1": 475.0,
+    "Acrobot-v1": -100.0,
+    "MountainCar-v0": -110.0,
+    "MountainCarContinuous-v0": 90.0,
+    "Pendulum-v1": -200.0,
+}
+
+# rl-baselines3-zoo hyperparams/ppo.yml, the entries of these five tasks, value for value
+# (checked against the repository's file; unchanged between its 2022 and 2024 versions).
+# Keys the zoo does not set are SB3's PPO defaults. "lin_x" is the zoo's linear schedule.
+# normalize: True is the zoo's VecNormalize(env, gamma=gamma): observations and rewards.
+ZOO_PPO = {
+    "CartPole-v1": dict(
+        n_envs=8, n_timesteps=100_000, n_steps=32, batch_size=256, gae_lambda=0.8,
+        gamma=0.98, n_epochs=20, ent_coef=0.0, learning_rate="lin_0.001",
+        clip_range="lin_0.2",
+    ),
+    "Acrobot-v1": dict(
+        normalize=True, n_envs=16, n_timesteps=1_000_000, n_steps=256, gae_lambda=0.94,
+        gamma=0.99, n_epochs=4, ent_coef=0.0,
+    ),
+    "MountainCar-v0": dict(
+        normalize=True, n_envs=16, n_timesteps=1_000_000, n_steps=16, gae_lambda=0.98,
+        gamma=0.99, n_epochs=4, ent_coef=0.0,
+    ),
+    "MountainCarContinuous-v0": dict(
+        normalize=True, n_envs=1, n_timesteps=20_000, batch_size=256, n_steps=8,
+        gamma=0.9999, learning_rate=7.77e-05, ent_coef=0.00429, clip_range=0.1, n_epochs=10,
+        gae_lambda=0.9, max_grad_norm=5, vf_coef=0.19, use_sde=True,
+        policy_kwargs=dict(log_std_init=-3.29, ortho_init=False),
+    ),
+    "Pendulum-v1": dict(
+        n_envs=4, n_timesteps=100_000, n_steps=1024, gae_lambda=0.95, gamma=0.9,
+        n_epochs=10, ent_coef=0.0, learning_rate=1e-3, clip_range=0.2, use_sde=True,
+        sde_sample_freq=4,
+    ),
+}
+
+# Environment steps between solved checks for sb3 (the check runs at the first rollout end
+# at or past each multiple): about one proxima update's worth on each task, and about one
+# SB3 rollout where that is longer (Acrobot 16 x 256, Pendulum 4 x 1024).
+EVAL_EVERY = {
+    "CartPole-v1": 1024,
+    "Acrobot-v1": 4096,
+    "MountainCar-v0": 4096,
+    "MountainCarContinuous-v0": 1024,
+    "Pendulum-v1": 4096,
+}
 
 
 def log(msg):
@@ -59,21 +114,27 @@ class Judge:
     differ between evaluations.
     """
 
-    def __init__(self, gym, torch, seed, eval_every, episodes, threshold, system):
+    def __init__(self, gym, torch, seed, eval_every, episodes, threshold, system, env_id=ENV_ID):
         self.torch = torch
+        self.env_id = env_id
         self.eval_every = eval_every
         self.threshold = threshold
         self.system = system
         self.next_at = eval_every
         self.seed_base = 1_000_000_000 + seed * 1_000_000
         # Created once, before the training clock starts.
-        self.envs = [gym.make(ENV_ID, disable_env_checker=True) for _ in range(episodes)]
+        self.envs = [gym.make(env_id, disable_env_checker=True) for _ in range(episodes)]
+        # Discrete actions are stepped as ints, Box actions as float32 arrays of its shape.
+        space = self.envs[0].action_space
+        self.box_shape = getattr(space, "shape", None) if not hasattr(space, "n") else None
         self.clock = Clock()
         self.evals = 0
         self.eval_seconds = 0.0
         self.solved = False
         self.solved_steps = None
         self.solved_seconds = None
+        self.best_mean = None
+        self.last_mean = None
 
     def due(self, env_steps):
         return not self.solved and env_steps >= self.next_at
@@ -91,6 +152,9 @@ class Judge:
         mean = self._play(greedy, self.evals)
         self.eval_seconds += time.perf_counter() - t0
         self.evals += 1
+        self.last_mean = mean
+        if self.best_mean is None or mean > self.best_mean:
+            self.best_mean = mean
         while self.next_at <= env_steps:
             self.next_at += self.eval_every
         log(f"{self.system}: {env_steps} steps, {train_seconds:.2f} s: greedy mean {mean:.1f}")
@@ -119,7 +183,11 @@ class Judge:
                 actions = greedy(self.torch.from_numpy(obs[live]))
                 still = []
                 for j, a in zip(live.tolist(), actions.tolist()):
-                    o, r, terminated, truncated, _ = self.envs[j].step(int(a))
+                    if self.box_shape is None:
+                        a = int(a)
+                    else:
+                        a = np.asarray(a, dtype=np.float32).reshape(self.box_shape)
+                    o, r, terminated, truncated, _ = self.envs[j].step(a)
                     totals[j] += r
                     obs[j] = o
                     if not (terminated or truncated):
@@ -139,6 +207,10 @@ class Judge:
             "steps_per_second": round(steps / secs, 1) if secs > 0 else 0.0,
             "evals": self.evals,
             "eval_seconds": round(self.eval_seconds, 3),
+            "cpu_seconds": round(self.clock.cpu_total, 3),
+            "env_id": self.env_id,
+            "best_eval_mean": None if self.best_mean is None else round(self.best_mean, 3),
+            "last_eval_mean": None if self.last_mean is None else round(self.last_mean, 3),
         }
 
 
@@ -395,42 +467,51 @@ def run_cleanrl(args, gym, np, torch, judge):
 
 
 # --------------------------------------------------------------------------------------
-# sb3: Stable-Baselines3's PPO with rl-baselines3-zoo's tuned CartPole-v1 hyperparameters.
+# sb3: Stable-Baselines3's PPO with rl-baselines3-zoo's hyperparameters for the task.
+
+
+def zoo_arguments(env_id):
+    """PPO keyword arguments, n_envs, normalize, n_timesteps of the zoo's entry, its schedules
+    made functions as the zoo makes them (lin_x: progress_remaining * x)."""
+    hp = dict(ZOO_PPO[env_id])
+    n_envs = hp.pop("n_envs", 1)
+    normalize = hp.pop("normalize", False)
+    n_timesteps = int(hp.pop("n_timesteps"))
+    for key in ("learning_rate", "clip_range"):
+        v = hp.get(key)
+        if isinstance(v, str):
+            initial = float(v.split("_")[1])
+            hp[key] = (lambda x: lambda progress_remaining: progress_remaining * x)(initial)
+    return hp, n_envs, normalize, n_timesteps
 
 
 def run_sb3(args, gym, np, torch, judge):
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    n_timesteps = args.max_steps  # zoo: n_timesteps 1e5
+    hp, n_envs, normalize, _ = zoo_arguments(args.env_id)
+    n_timesteps = args.max_steps  # default: the zoo's n_timesteps
 
-    def linear_schedule(initial):
-        # zoo's "lin_<x>": x times SB3's progress_remaining (1 at the start, 0 at the end).
-        return lambda progress_remaining: progress_remaining * initial
-
-    venv = make_vec_env(ENV_ID, n_envs=8, seed=args.seed, vec_env_cls=DummyVecEnv)
-    model = PPO(
-        "MlpPolicy",
-        venv,
-        n_steps=32,
-        batch_size=256,
-        gae_lambda=0.8,
-        gamma=0.98,
-        n_epochs=20,
-        ent_coef=0.0,
-        learning_rate=linear_schedule(1e-3),
-        clip_range=linear_schedule(0.2),
-        device="cpu",
-        verbose=0,
-        seed=args.seed,
-    )
+    # The zoo's create_envs: make_vec_env (Monitor-wrapped envs seeded S..S+n-1), DummyVecEnv,
+    # then VecNormalize(gamma=the algorithm's gamma) when the entry says normalize.
+    venv = make_vec_env(args.env_id, n_envs=n_envs, seed=args.seed, vec_env_cls=DummyVecEnv)
+    if normalize:
+        venv = VecNormalize(venv, gamma=hp["gamma"])
+    model = PPO("MlpPolicy", venv, device="cpu", verbose=0, seed=args.seed, **hp)
     policy = model.policy
 
     def greedy(obs):
-        dist = policy.get_distribution(obs)
-        return dist.distribution.logits.argmax(dim=-1)
+        # SB3's own greedy action: predict(deterministic=True) (the mode of the distribution;
+        # Box actions clipped to the bounds), on observations normalised with the training
+        # statistics as they are at this moment (frozen: normalize_obs does not update them),
+        # as the zoo's evaluation env does.
+        o = obs.numpy()
+        if normalize:
+            o = venv.normalize_obs(o)
+        actions, _ = model.predict(o, deterministic=True)
+        return actions
 
     class SolvedCheck(BaseCallback):
         """Starts the training clock; after each update (at the next rollout's start) runs
@@ -471,26 +552,54 @@ class Parser(argparse.ArgumentParser):
 def parse_args(argv):
     p = Parser(
         prog="scripts/peers",
-        description="Train one Python reference PPO run on CartPole-v1; print one JSON line.",
+        description="Train one Python reference PPO run; print one JSON line.",
     )
     p.add_argument("--system", required=True, choices=SYSTEMS)
     p.add_argument("--seed", required=True, type=int)
     p.add_argument(
+        "--env-id",
+        default=ENV_ID,
+        choices=sorted(ZOO_PPO),
+        help="the task (default CartPole-v1; tutorial and cleanrl: CartPole-v1 only)",
+    )
+    p.add_argument(
         "--max-steps",
         type=int,
         default=None,
-        help="env step budget (default 100000; tutorial: none besides its 500 episodes)",
+        help="env step budget (default: sb3 the zoo's n_timesteps, cleanrl 100000, "
+        "tutorial none besides its 500 episodes)",
     )
-    p.add_argument("--eval-every", type=int, default=1024)
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=None,
+        help="env steps between solved checks (default 1024; sb3 off CartPole: EVAL_EVERY)",
+    )
     p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("--threshold", type=float, default=475.0)
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="solved when the greedy mean reaches it (default: the task's, THRESHOLDS)",
+    )
     args = p.parse_args(argv)
     if args.seed < 0 or args.seed >= 1000:
         p.error("--seed must be in 0..999")
+    if args.system != "sb3" and args.env_id != ENV_ID:
+        p.error(f"--system {args.system} trains {ENV_ID} only")
+    if args.eval_every is None:
+        args.eval_every = EVAL_EVERY[args.env_id]
+    if args.threshold is None:
+        args.threshold = THRESHOLDS[args.env_id]
     if args.eval_every < 1 or args.eval_episodes < 1:
         p.error("--eval-every and --eval-episodes must be positive")
     if args.max_steps is None:
-        args.max_steps = sys.maxsize if args.system == "tutorial" else 100_000
+        if args.system == "tutorial":
+            args.max_steps = sys.maxsize
+        elif args.system == "sb3":
+            args.max_steps = zoo_arguments(args.env_id)[3]
+        else:
+            args.max_steps = 100_000
     elif args.max_steps < 1:
         p.error("--max-steps must be positive")
     return args
@@ -513,7 +622,14 @@ def main(argv):
         torch.manual_seed(args.seed)
 
         judge = Judge(
-            gym, torch, args.seed, args.eval_every, args.eval_episodes, args.threshold, args.system
+            gym,
+            torch,
+            args.seed,
+            args.eval_every,
+            args.eval_episodes,
+            args.threshold,
+            args.system,
+            args.env_id,
         )
         run = {"tutorial": run_tutorial, "sb3": run_sb3, "cleanrl": run_cleanrl}[args.system]
         total_steps = run(args, gym, np, torch, judge)

@@ -18,25 +18,39 @@ pub enum Section {
     /// The Python references (tutorial in PyTorch, Stable-Baselines3, CleanRL-style) run on
     /// the spot; only with --peers or --only peers (a first run installs them into .venv/).
     Peers,
+    /// The classic-control suite: proxima's `launch --actors 2` on each task over
+    /// --suite-seeds, and Stable-Baselines3 with rl-zoo's settings beside it with --peers or
+    /// --suite-peers; only with --only suite, --peers or --suite-peers.
+    Suite,
 }
 
 impl Section {
     /// Every section, in the order they run and print.
-    pub const ALL: [Section; 5] = [
+    pub const ALL: [Section; 6] = [
         Section::Time,
         Section::Actor,
         Section::Learner,
         Section::Transport,
         Section::Peers,
+        Section::Suite,
     ];
 }
+
+fn parse_seeds(text: &str) -> Result<Seeds, String> {
+    crate::suite::parse_seeds(text).map(Seeds)
+}
+
+/// A list of seeds given as `1-5`, `1,3,7` or `101-105,200`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Seeds(pub Vec<u64>);
 
 /// proxima's benchmarks: time to solved, actor and learner throughput, transport latency.
 /// Prints one table and writes it as JSON.
 #[derive(Debug, Parser)]
 #[command(name = "proxima-bench", version)]
 pub struct Cli {
-    /// Sections to run, comma-separated (default: all): time, actor, learner, transport
+    /// Sections to run, comma-separated (default: time, actor, learner, transport; peers
+    /// and suite are added by --peers, suite by --suite-peers)
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<Section>,
     /// Seeds of the time-to-solved runs (1..=N, each with --actors 2 and --actors 1)
@@ -68,6 +82,31 @@ pub struct Cli {
     /// Which Python references --peers runs, comma-separated
     #[arg(long, value_delimiter = ',', default_value = "tutorial,sb3,cleanrl")]
     pub peer_systems: Vec<String>,
+    /// Tasks of the suite section, comma-separated
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "CartPole-v1,Acrobot-v1,MountainCar-v0,MountainCarContinuous-v0,Pendulum-v1",
+        value_parser = clap::builder::PossibleValuesParser::new(crate::suite::TASKS.map(|t| t.0)),
+    )]
+    pub suite_envs: Vec<String>,
+    /// proxima's seeds in the suite section (`1-5`, `1,3,7`, `101-110`)
+    #[arg(long, default_value = "1-5", value_parser = parse_seeds)]
+    pub suite_seeds: Seeds,
+    /// Run Stable-Baselines3 (rl-zoo's settings) beside proxima in the suite section (also on
+    /// with --peers); adds the suite section when --only does not name it
+    #[arg(long)]
+    pub suite_peers: bool,
+    /// Stable-Baselines3's seeds in the suite section
+    #[arg(long, default_value = "1-3", value_parser = parse_seeds)]
+    pub suite_peer_seeds: Seeds,
+    /// Tasks Stable-Baselines3 runs on in the suite section (default: every suite task)
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_parser = clap::builder::PossibleValuesParser::new(crate::suite::TASKS.map(|t| t.0)),
+    )]
+    pub suite_peer_envs: Option<Vec<String>>,
     #[command(subcommand)]
     pub worker: Option<Worker>,
 }

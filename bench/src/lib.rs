@@ -16,6 +16,9 @@
 //!   latency to N subscribers, over the run's real iceoryx2 services.
 //! - [`peers`]: `--peers`, the Python references run through `scripts/peers` over the same
 //!   seeds, and their ratios to proxima's time to solved.
+//! - [`suite`]: the classic-control suite (`--only suite`): `launch --actors 2 --env-id X`
+//!   per task over seeds, and with `--peers`/`--suite-peers` Stable-Baselines3 with
+//!   rl-zoo's settings beside it, to the same threshold; the ratios.
 //! - [`report`]: [`report::Row`] and [`report::Report`], the one table as text and JSON.
 //! - [`machine`]: [`machine::Machine`], the machine line (nproc, CPU model, memory, kernel).
 //! - [`stats`]: median, percentiles, and CLOCK_MONOTONIC shared by all benchmark processes.
@@ -31,6 +34,7 @@ pub mod peers;
 pub mod reference;
 pub mod report;
 pub mod stats;
+pub mod suite;
 pub mod time_to_solved;
 pub mod transport;
 
@@ -85,15 +89,21 @@ pub fn run(cli: Cli) -> Result<()> {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
         .unwrap_or(0);
+    // --peers adds the peers and suite sections (the suite with SB3), --suite-peers the suite.
+    let added = |s: Section| match s {
+        Section::Peers => cli.peers,
+        Section::Suite => cli.peers || cli.suite_peers,
+        _ => false,
+    };
     let sections: Vec<Section> = if cli.only.is_empty() {
         Section::ALL
             .into_iter()
-            .filter(|s| *s != Section::Peers || cli.peers)
+            .filter(|s| !matches!(s, Section::Peers | Section::Suite) || added(*s))
             .collect()
     } else {
         Section::ALL
             .into_iter()
-            .filter(|s| cli.only.contains(s) || (*s == Section::Peers && cli.peers))
+            .filter(|s| cli.only.contains(s) || added(*s))
             .collect()
     };
     let machine = machine::Machine::detect(cli.torch_threads.max(1));
@@ -248,6 +258,79 @@ pub fn run(cli: Cli) -> Result<()> {
                      evaluation included) of this run's time section.",
                     opts.seeds
                 ));
+            }
+            Section::Suite => {
+                let with_sb3 = cli.peers || cli.suite_peers;
+                let first = |s: &[u64]| {
+                    if cli.quick {
+                        s[..1].to_vec()
+                    } else {
+                        s.to_vec()
+                    }
+                };
+                let opts = suite::SuiteOptions {
+                    launch: match &cli.launch {
+                        Some(p) => p.clone(),
+                        None => sibling("launch")?,
+                    },
+                    envs: cli.suite_envs.clone(),
+                    seeds: first(&cli.suite_seeds.0),
+                    actors: 2,
+                    // Quick: a short budget, so the check takes seconds whatever the seed does.
+                    extra_args: if cli.quick {
+                        vec!["--max-updates".into(), "2".into()]
+                    } else {
+                        Vec::new()
+                    },
+                    run_timeout: Duration::from_secs(600),
+                    work_dir: std::env::temp_dir()
+                        .join(format!("proxima-bench-suite-{}", std::process::id())),
+                    peer_seeds: if with_sb3 {
+                        first(&cli.suite_peer_seeds.0)
+                    } else {
+                        Vec::new()
+                    },
+                    peer_envs: cli
+                        .suite_peer_envs
+                        .clone()
+                        .unwrap_or_else(|| cli.suite_envs.clone()),
+                    script: peers::default_script(),
+                    peer_max_steps: cli.quick.then_some(1024),
+                };
+                let (r, _) = suite::run(&opts, &progress)?;
+                rows.extend(r);
+                let seeds = |s: &[u64]| {
+                    s.iter()
+                        .map(|x| x.to_string())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                };
+                let mut note = format!(
+                    "suite: proxima = `launch --actors 2 --quiet --seed S --run-dir <tmp> --env-id X` (fast preset, \
+                     its per-task settings and budget) for S = {}; seconds = the whole command, spawn to exit \
+                     (start-up and evaluations included); steps = env_steps of the policy judged solved \
+                     (summary.json). Solved = greedy mean over 100 fresh episodes >= the task's threshold \
+                     (CartPole 475, Acrobot -100, MountainCar -110, MountainCarContinuous 90, Pendulum -200), \
+                     proxima also confirming over 300 more. Steps and seconds over the solved runs; rl-zoo \
+                     budget = hyperparams/ppo.yml's n_timesteps.",
+                    seeds(&opts.seeds)
+                );
+                if opts.peer_seeds.is_empty() {
+                    note.push_str(" sb3: not run (--peers or --suite-peers runs it).");
+                } else {
+                    note.push_str(&format!(
+                        " sb3 = `scripts/peers --system sb3 --env-id X --seed S` for S = {} on {} \
+                         (Stable-Baselines3 2.9.2 with rl-baselines3-zoo's hyperparams/ppo.yml, budget the zoo's \
+                         n_timesteps; bench/peers/README.md), run seed by seed between proxima's: training seconds \
+                         only (Python's start-up and every evaluation excluded), checked with predict(deterministic=True) \
+                         at the first rollout end past each multiple of 1,024 steps (CartPole, MountainCarContinuous) \
+                         or 4,096 (the others); ratio = sb3's median training s (an unsolved run counts its whole \
+                         budget's training s, so the ratio is a lower bound, \"≥\") / proxima's median command s.",
+                        seeds(&opts.peer_seeds),
+                        opts.peer_envs.join(", "),
+                    ));
+                }
+                notes.push(note);
             }
         }
     }

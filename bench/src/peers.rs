@@ -10,12 +10,12 @@ use crate::report::Row;
 use crate::stats;
 use anyhow::{bail, Context, Result};
 use serde::Deserialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 const SECTION: &str = "peers";
 
-/// What to run.
+/// What to run (CartPole-v1; the suite section runs other tasks through [`run_one`]).
 #[derive(Debug, Clone)]
 pub struct PeersOptions {
     /// `scripts/peers` of this checkout.
@@ -35,6 +35,24 @@ pub struct PeerRun {
     pub env_steps: u64,
     pub train_seconds: f64,
     pub steps_per_second: f64,
+    /// The task (older scripts printed none: CartPole-v1).
+    #[serde(default = "cartpole")]
+    pub env_id: String,
+    /// Best and last greedy means of the run's evaluations (None: no evaluation ran).
+    #[serde(default)]
+    pub best_eval_mean: Option<f64>,
+    #[serde(default)]
+    pub last_eval_mean: Option<f64>,
+    /// Seconds the evaluations took (left out of train_seconds).
+    #[serde(default)]
+    pub eval_seconds: f64,
+    /// Process CPU seconds over the timed training intervals.
+    #[serde(default)]
+    pub cpu_seconds: Option<f64>,
+}
+
+fn cartpole() -> String {
+    "CartPole-v1".into()
 }
 
 /// `scripts/peers` next to this crate's checkout.
@@ -45,34 +63,46 @@ pub fn default_script() -> PathBuf {
         .join("peers")
 }
 
-fn run_one(opts: &PeersOptions, system: &str, seed: u32) -> Result<PeerRun> {
-    let mut cmd = Command::new(&opts.script);
+/// One `scripts/peers --system SYSTEM --seed S [--env-id ENV] [--max-steps N]` run, its JSON
+/// line read back (progress goes to this process's stderr).
+pub fn run_one(
+    script: &Path,
+    system: &str,
+    env_id: Option<&str>,
+    seed: u64,
+    max_steps: Option<u64>,
+) -> Result<PeerRun> {
+    let mut cmd = Command::new(script);
     cmd.args(["--system", system, "--seed", &seed.to_string()]);
-    if let Some(n) = opts.max_steps {
+    if let Some(env) = env_id {
+        cmd.args(["--env-id", env]);
+    }
+    if let Some(n) = max_steps {
         cmd.args(["--max-steps", &n.to_string()]);
     }
+    let what = format!(
+        "{} --system {system} --seed {seed}{}",
+        script.display(),
+        env_id.map(|e| format!(" --env-id {e}")).unwrap_or_default()
+    );
     let out = cmd
         .stdin(Stdio::null())
         .stderr(Stdio::inherit())
         .output()
-        .with_context(|| format!("starting {}", opts.script.display()))?;
+        .with_context(|| format!("starting {}", script.display()))?;
     if !out.status.success() {
-        bail!(
-            "{} --system {system} --seed {seed} failed ({})",
-            opts.script.display(),
-            out.status
-        );
+        bail!("{what} failed ({})", out.status);
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text
         .lines()
         .rev()
         .find(|l| l.trim_start().starts_with('{'))
-        .with_context(|| format!("{system} seed {seed}: no JSON line in {text:?}"))?;
+        .with_context(|| format!("{what}: no JSON line in {text:?}"))?;
     let run: PeerRun = serde_json::from_str(line)
-        .with_context(|| format!("{system} seed {seed}: unreadable result {line:?}"))?;
-    if run.system != system || run.seed != u64::from(seed) {
-        bail!("{system} seed {seed}: the script reported {line}");
+        .with_context(|| format!("{what}: unreadable result {line:?}"))?;
+    if run.system != system || run.seed != seed || env_id.is_some_and(|e| e != run.env_id) {
+        bail!("{what}: the script reported {line}");
     }
     Ok(run)
 }
@@ -87,7 +117,7 @@ pub fn run(opts: &PeersOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Ve
     for system in &opts.systems {
         let mut runs = Vec::new();
         for seed in 1..=opts.seeds {
-            let r = run_one(opts, system, seed)?;
+            let r = run_one(&opts.script, system, None, u64::from(seed), opts.max_steps)?;
             progress(&format!(
                 "peers: {system} seed {seed}: solved {} in {} steps, {:.2} s of training",
                 r.solved, r.env_steps, r.train_seconds
@@ -172,6 +202,11 @@ mod tests {
             env_steps: 10_000,
             train_seconds: secs,
             steps_per_second: 10_000.0 / secs,
+            env_id: "CartPole-v1".into(),
+            best_eval_mean: None,
+            last_eval_mean: None,
+            eval_seconds: 0.0,
+            cpu_seconds: None,
         }
     }
 
@@ -185,6 +220,15 @@ mod tests {
             ("cleanrl", 1, 12288)
         );
         assert!(r.solved && r.train_seconds == 1.31);
+        assert_eq!((r.env_id.as_str(), r.best_eval_mean), ("CartPole-v1", None));
+        let line = r#"{"system": "sb3", "seed": 2, "solved": false, "env_steps": 20000, "train_seconds": 150.2, "steps_per_second": 133.2, "evals": 20, "eval_seconds": 31.0, "cpu_seconds": 101.5, "env_id": "MountainCarContinuous-v0", "best_eval_mean": 89.47, "last_eval_mean": 88.19}"#;
+        let r: PeerRun = serde_json::from_str(line).unwrap();
+        assert_eq!(r.env_id, "MountainCarContinuous-v0");
+        assert_eq!(
+            (r.best_eval_mean, r.last_eval_mean),
+            (Some(89.47), Some(88.19))
+        );
+        assert_eq!((r.eval_seconds, r.cpu_seconds), (31.0, Some(101.5)));
     }
 
     /// Median training seconds of the solved runs over proxima's median command time:

@@ -52,6 +52,8 @@ pub struct LaunchRun {
     /// wall_seconds of the first row of metrics.csv: when the first update finished, on the
     /// learner's clock (waiting for the actors' first rollouts included).
     pub first_update_seconds: f64,
+    /// Mean of the learner's last greedy evaluation (the solving one when solved).
+    pub eval_mean_return: Option<f64>,
 }
 
 struct RemoveOnDrop(PathBuf);
@@ -134,6 +136,79 @@ pub fn process_start_seconds(binary: &Path, n: usize) -> Result<Vec<f64>> {
     Ok(out)
 }
 
+/// One `launch --actors A --quiet --seed S --run-dir RUN_DIR ARGS...`, timed from spawn to
+/// exit, with its `summary.json` read back (output in `RUN_DIR.log`; its last lines are
+/// printed when the run failed). A run that left no summary counts as not solved.
+pub fn launch_once(
+    launch: &Path,
+    actors: u32,
+    seed: u64,
+    args: &[String],
+    run_dir: &Path,
+    timeout: Duration,
+) -> Result<LaunchRun> {
+    let mut log = run_dir.as_os_str().to_owned();
+    log.push(".log");
+    let log = PathBuf::from(log);
+    let log_file =
+        std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let mut cmd = Command::new(launch);
+    cmd.arg("--actors")
+        .arg(actors.to_string())
+        .arg("--quiet")
+        .arg("--seed")
+        .arg(seed.to_string())
+        .arg("--run-dir")
+        .arg(run_dir)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::from(log_file.try_clone()?))
+        .stderr(Stdio::from(log_file));
+    let (exit_code, command_seconds) = timed_run(cmd, timeout)?;
+    let what = format!("launch --actors {actors} --seed {seed} {}", args.join(" "));
+    let what = what.trim_end();
+    let r = match read_summary(run_dir) {
+        Ok(s) => LaunchRun {
+            actors,
+            seed,
+            exit_code,
+            command_seconds,
+            solved: s["solved"].as_bool().unwrap_or(false),
+            env_steps: s["env_steps"].as_u64().unwrap_or(0),
+            updates: s["updates"].as_u64().unwrap_or(0),
+            wall_seconds: s["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+            first_update_seconds: first_update_seconds(run_dir),
+            eval_mean_return: s["eval_mean_return"].as_f64(),
+        },
+        Err(e) => {
+            eprintln!(
+                "proxima-bench: {what} left no summary ({e:#}); exit {exit_code:?}; its last lines:\n{}",
+                log_tail(&log)
+            );
+            LaunchRun {
+                actors,
+                seed,
+                exit_code,
+                command_seconds,
+                solved: false,
+                env_steps: 0,
+                updates: 0,
+                wall_seconds: f64::NAN,
+                first_update_seconds: f64::NAN,
+                eval_mean_return: None,
+            }
+        }
+    };
+    if !matches!(r.exit_code, Some(0) | Some(3)) {
+        eprintln!(
+            "proxima-bench: {what} exited {:?}; its last lines:\n{}",
+            r.exit_code,
+            log_tail(&log)
+        );
+    }
+    Ok(r)
+}
+
 /// Runs every launch and returns the table rows and the individual runs.
 pub fn run(opts: &TimeOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Vec<LaunchRun>)> {
     if !opts.launch.is_file() {
@@ -148,61 +223,14 @@ pub fn run(opts: &TimeOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Vec
     let mut runs = Vec::new();
     for seed in 1..=opts.seeds as u64 {
         for &actors in &opts.actor_counts {
-            let run_dir = opts.work_dir.join(format!("a{actors}-{seed}"));
-            let log = opts.work_dir.join(format!("a{actors}-{seed}.log"));
-            let log_file = std::fs::File::create(&log)
-                .with_context(|| format!("creating {}", log.display()))?;
-            let mut cmd = Command::new(&opts.launch);
-            cmd.arg("--actors")
-                .arg(actors.to_string())
-                .arg("--quiet")
-                .arg("--seed")
-                .arg(seed.to_string())
-                .arg("--run-dir")
-                .arg(&run_dir)
-                .args(&opts.extra_args)
-                .stdin(Stdio::null())
-                .stdout(Stdio::from(log_file.try_clone()?))
-                .stderr(Stdio::from(log_file));
-            let (exit_code, command_seconds) = timed_run(cmd, opts.run_timeout)?;
-            let summary = read_summary(&run_dir);
-            let r = match summary {
-                Ok(s) => LaunchRun {
-                    actors,
-                    seed,
-                    exit_code,
-                    command_seconds,
-                    solved: s["solved"].as_bool().unwrap_or(false),
-                    env_steps: s["env_steps"].as_u64().unwrap_or(0),
-                    updates: s["updates"].as_u64().unwrap_or(0),
-                    wall_seconds: s["wall_seconds"].as_f64().unwrap_or(f64::NAN),
-                    first_update_seconds: first_update_seconds(&run_dir),
-                },
-                Err(e) => {
-                    eprintln!(
-                        "proxima-bench: launch --actors {actors} --seed {seed} left no summary ({e:#}); exit {exit_code:?}; its last lines:\n{}",
-                        log_tail(&log)
-                    );
-                    LaunchRun {
-                        actors,
-                        seed,
-                        exit_code,
-                        command_seconds,
-                        solved: false,
-                        env_steps: 0,
-                        updates: 0,
-                        wall_seconds: f64::NAN,
-                        first_update_seconds: f64::NAN,
-                    }
-                }
-            };
-            if !matches!(r.exit_code, Some(0) | Some(3)) {
-                eprintln!(
-                    "proxima-bench: launch --actors {actors} --seed {seed} exited {:?}; its last lines:\n{}",
-                    r.exit_code,
-                    log_tail(&log)
-                );
-            }
+            let r = launch_once(
+                &opts.launch,
+                actors,
+                seed,
+                &opts.extra_args,
+                &opts.work_dir.join(format!("a{actors}-{seed}")),
+                opts.run_timeout,
+            )?;
             progress(&format!(
                 "time: --actors {actors} --seed {seed}: {:.2} s, {} steps, solved {}",
                 r.command_seconds, r.env_steps, r.solved

@@ -79,3 +79,62 @@ fn sections_are_selectable() {
         .unwrap();
     assert!(!bad.status.success());
 }
+
+/// The suite section (not part of the default run): `--only suite --quick` runs
+/// `launch --actors 2 --env-id X` once per task with a 2-update budget and writes proxima's
+/// rows for all five tasks; without --peers or --suite-peers no SB3 run starts.
+#[test]
+fn suite_section_runs_every_task_once_with_tiny_budgets() {
+    let out = std::env::temp_dir().join(format!("proxima-bench-suite-{}.json", std::process::id()));
+    let launch = bench().with_file_name("launch");
+    assert!(
+        launch.is_file(),
+        "{} is missing: build the binaries first (cargo build --release --workspace --bins)",
+        launch.display()
+    );
+    let output = Command::new(bench())
+        .args(["--quick", "--only", "suite", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "proxima-bench --only suite failed:\n{}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&out);
+    let rows = json["rows"].as_array().unwrap();
+    assert!(rows.iter().all(|r| r["section"] == "suite"), "{json}");
+    for env in [
+        "CartPole-v1",
+        "Acrobot-v1",
+        "MountainCar-v0",
+        "MountainCarContinuous-v0",
+        "Pendulum-v1",
+    ] {
+        let solved = rows
+            .iter()
+            .find(|r| r["case"] == env && r["metric"] == "proxima solved")
+            .unwrap_or_else(|| panic!("no proxima row for {env} in {json}"));
+        assert_eq!(
+            solved["text"].as_str().unwrap().split('/').nth(1),
+            Some("1")
+        );
+        assert!(rows
+            .iter()
+            .any(|r| r["case"] == env && r["metric"] == "rl-zoo budget (n_timesteps)"));
+    }
+    assert!(!rows
+        .iter()
+        .any(|r| r["metric"].as_str().unwrap().starts_with("sb3")));
+    // The default run leaves the suite out.
+    let help = Command::new(bench()).arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        help.contains("--suite-seeds") && help.contains("--suite-peers"),
+        "{help}"
+    );
+}
