@@ -33,8 +33,27 @@ pub struct Minibatch {
     pub old_values: Tensor,
 }
 
-/// The minibatch's loss terms, for the metrics: `[5]` = policy loss, value loss (before
-/// `value_coefficient`), mean entropy, approximate KL, clip fraction.
+/// The loss terms of a minibatch, by their position in [`loss_terms`]' tensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Term {
+    /// The policy loss (surrogate and entropy bonus, negated), as reduced.
+    PolicyLoss,
+    /// The value loss, as reduced, before `value_coefficient`.
+    ValueLoss,
+    /// The mean entropy.
+    Entropy,
+    /// The approximate KL(old || new).
+    ApproxKl,
+    /// The fraction of ratios outside the clip range.
+    ClipFraction,
+}
+
+impl Term {
+    /// Number of terms.
+    pub const COUNT: usize = 5;
+}
+
+/// The minibatch's loss terms, for the metrics: `[Term::COUNT]` in the order of [`Term`].
 pub fn loss_terms(
     cfg: &PpoConfig,
     surrogate: &Tensor,

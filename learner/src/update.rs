@@ -1,6 +1,6 @@
 //! One PPO update: `ppo_steps` epochs over minibatches of the batch, read top to bottom.
 
-use crate::analytic::{self, AnalyticGrad, Minibatch};
+use crate::analytic::{self, AnalyticGrad, Minibatch, Term};
 use crate::batch::Batch;
 use crate::config::{AdvantageNorm, PpoConfig};
 use crate::distribution;
@@ -40,6 +40,18 @@ pub struct UpdateMetrics {
     /// Gradient steps of `gradient_steps` skipped because their gradient was not finite.
     #[serde(default)]
     pub skipped_steps: u32,
+}
+
+/// The tensors one epoch reads, gathered together and split into minibatches together:
+/// their positions in the update's `epoch_data`.
+#[derive(Clone, Copy)]
+enum Column {
+    Obs,
+    Actions,
+    BehaviorLogProbs,
+    Returns,
+    OldValues,
+    Advantages,
 }
 
 /// The policy, its optimizer and the generator of minibatch order: everything an update changes.
@@ -91,7 +103,7 @@ impl PpoUpdater {
         let dist = self.policy.arch().action;
         let mut order: Vec<i64> = (0..n as i64).collect();
         // Sums over gradient steps of [policy loss, value loss, entropy, approx KL, clip fraction].
-        let mut sums = Tensor::zeros([5], (Kind::Float, self.policy.device()));
+        let mut sums = Tensor::zeros([Term::COUNT as i64], (Kind::Float, self.policy.device()));
         let mut grad_norm_sum = 0.0;
         let mut steps = 0u32;
         let mut skipped = 0u32;
@@ -112,7 +124,7 @@ impl PpoUpdater {
                 &batch.returns,
                 &batch.values,
                 &advantages,
-            ];
+            ]; // in the order of `Column`
             let mut epoch_data = if cfg.shuffle {
                 let perm = Tensor::from_slice(&order).to_device(self.policy.device());
                 epoch_data.map(|t| t.index_select(0, &perm))
@@ -124,15 +136,16 @@ impl PpoUpdater {
             let whole_minibatches =
                 cfg.normalize_advantages == AdvantageNorm::Minibatch && n % mb == 0 && mb > 1;
             if whole_minibatches {
-                let a = epoch_data[5].view([(n / mb) as i64, mb as i64]);
+                let a = epoch_data[Column::Advantages as usize].view([(n / mb) as i64, mb as i64]);
                 let mean = a.mean_dim(1, true, Kind::Float);
                 let std = a.std_dim(1, true, true);
-                epoch_data[5] = ((a - mean) / (std + 1e-8)).view([n as i64]);
+                epoch_data[Column::Advantages as usize] =
+                    ((a - mean) / (std + 1e-8)).view([n as i64]);
             }
             // The closed form reads categorical actions one-hot.
             let onehot = match (dist, &self.analytic) {
                 (ActionDistribution::Categorical { num_actions }, Some(_)) => Some(
-                    epoch_data[1]
+                    epoch_data[Column::Actions as usize]
                         .one_hot(num_actions as i64)
                         .to_kind(Kind::Float),
                 ),
@@ -143,15 +156,15 @@ impl PpoUpdater {
             let mut onehot_parts = onehot.as_ref().map(split);
             let mut epoch_kl = 0.0;
             let mut epoch_steps = 0;
-            while let Some(obs) = parts[0].next() {
-                let mut next = |i: usize| parts[i].next().expect("split alike");
+            while let Some(obs) = parts[Column::Obs as usize].next() {
+                let mut next = |c: Column| parts[c as usize].next().expect("split alike");
                 let mut minibatch = Minibatch {
                     obs,
-                    actions: next(1),
-                    behavior_log_probs: next(2),
-                    returns: next(3),
-                    old_values: next(4),
-                    advantages: next(5),
+                    actions: next(Column::Actions),
+                    behavior_log_probs: next(Column::BehaviorLogProbs),
+                    returns: next(Column::Returns),
+                    old_values: next(Column::OldValues),
+                    advantages: next(Column::Advantages),
                     actions_onehot: onehot_parts
                         .as_mut()
                         .map(|p| p.next().expect("split alike")),
@@ -184,7 +197,7 @@ impl PpoUpdater {
                 self.adam.step(self.policy.flat(), &grad, lr);
                 if let Some(terms) = terms {
                     if cfg.target_kl > 0.0 {
-                        epoch_kl += terms.double_value(&[3]);
+                        epoch_kl += terms.double_value(&[Term::ApproxKl as i64]);
                     }
                     sums += terms;
                     measured += 1;
@@ -197,15 +210,15 @@ impl PpoUpdater {
                 break;
             }
         }
-        let mut s = [0f32; 5];
-        sums.copy_data(&mut s, 5);
+        let mut s = [0f32; Term::COUNT];
+        sums.copy_data(&mut s, Term::COUNT);
         let k = measured.max(1) as f64;
         UpdateMetrics {
-            policy_loss: s[0] as f64 / k,
-            value_loss: s[1] as f64 / k,
-            entropy: s[2] as f64 / k,
-            approx_kl: s[3] as f64 / k,
-            clip_fraction: s[4] as f64 / k,
+            policy_loss: s[Term::PolicyLoss as usize] as f64 / k,
+            value_loss: s[Term::ValueLoss as usize] as f64 / k,
+            entropy: s[Term::Entropy as usize] as f64 / k,
+            approx_kl: s[Term::ApproxKl as usize] as f64 / k,
+            clip_fraction: s[Term::ClipFraction as usize] as f64 / k,
             explained_variance: batch.explained_variance,
             grad_norm: grad_norm_sum / (steps - skipped).max(1) as f64,
             learning_rate: lr,
