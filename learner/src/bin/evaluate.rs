@@ -1,20 +1,36 @@
 //! `evaluate`: loads a saved policy and plays greedy episodes with it; optionally renders one
-//! episode as an animated GIF and (re)writes a run's plots.
+//! episode as an animated GIF (every built-in environment has a scene), reports as JSON,
+//! and (re)writes a run's plots.
+//!
+//! # Layout
+//! - this file: the command line, loading, the report (text or `--json`);
+//! - `evaluate/episode.rs`: one greedy episode on the typed environments, every state kept;
+//! - `evaluate/canvas.rs`: the indexed drawing surface, its shapes, the real-time GIF writer;
+//! - `evaluate/scenes.rs` and `evaluate/scenes/*.rs`: one scene per environment (cart-pole,
+//!   double pendulum, car on the hill, pendulum).
+
+#[path = "evaluate/canvas.rs"]
+mod canvas;
+#[path = "evaluate/episode.rs"]
+mod episode;
+#[path = "evaluate/scenes.rs"]
+mod scenes;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use proxima_envs::CartPole;
 use proxima_learner::evaluate::evaluate_greedy;
 use proxima_learner::Policy;
 use proxima_policy::checkpoint::{read_policy, PolicyFile, POLICY_ARCH_FILE, POLICY_FORMAT};
-use proxima_policy::Activation;
+use proxima_policy::{Activation, PolicyArch};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tch::Device;
 
-/// Evaluates a saved proxima policy: N greedy episodes (argmax of the logits, dropout off),
-/// stepped together, then their mean, standard deviation, min and max. Exit code: 0 on
-/// success, 1 on any error (missing or corrupt checkpoint, unwritable output), 2 on bad
+/// Evaluates a saved proxima policy: N greedy episodes (the most probable action, or the
+/// Gaussian's mean clipped to the action space; dropout off; observation normalisation as
+/// saved), stepped together, then their mean, standard deviation, min and max. Exit code: 0
+/// on success, 1 on any error (missing or corrupt checkpoint, unwritable output), 2 on bad
 /// arguments.
 #[derive(Parser)]
 #[command(name = "evaluate", version)]
@@ -30,7 +46,8 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Also render one greedy episode (seeded with SEED, the evaluation's episode 0) as an
-    /// animated GIF of the cart and pole (CartPole-v1 only)
+    /// animated GIF in real time: the cart and pole, Acrobot's double pendulum, the car on
+    /// MountainCar's hill, or the pendulum with its torque
     #[arg(long, value_name = "FILE")]
     gif: Option<PathBuf>,
     /// (Re)write train_returns.png, test_returns.png and losses.png of this run directory
@@ -40,6 +57,50 @@ struct Args {
     /// Threshold line of the plots (default: reward_threshold of RUN_DIR/config.toml, else 475)
     #[arg(long)]
     reward_threshold: Option<f64>,
+    /// Print one JSON object on stdout instead of the text lines (checkpoint, env_id, arch,
+    /// parameters, episodes, seeds, returns, mean, std, min, max; gif and plots when asked)
+    #[arg(long)]
+    json: bool,
+}
+
+/// Everything `evaluate` found, printed as text or (`--json`) as one JSON object.
+#[derive(Debug, Serialize)]
+struct Report {
+    #[serde(flatten)]
+    eval: Option<EvalReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    plots: Option<Vec<PathBuf>>,
+}
+
+#[derive(Debug, Serialize)]
+struct EvalReport {
+    /// The checkpoint directory that was loaded.
+    checkpoint: PathBuf,
+    env_id: String,
+    arch: PolicyArch,
+    /// Number of parameters (trained ones and observation statistics).
+    parameters: usize,
+    episodes: usize,
+    /// `seeds[i]` seeded the episode of `returns[i]`.
+    seeds: Vec<u64>,
+    returns: Vec<f64>,
+    mean: f64,
+    std: f64,
+    min: f64,
+    max: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gif: Option<GifReport>,
+}
+
+#[derive(Debug, Serialize)]
+struct GifReport {
+    path: PathBuf,
+    seed: u64,
+    steps: usize,
+    frames: usize,
+    /// The return of the drawn episode (the evaluation's episode 0).
+    #[serde(rename = "return")]
+    episode_return: f64,
 }
 
 fn main() -> ExitCode {
@@ -56,68 +117,25 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> Result<()> {
-    if let Some(dir) = &args.checkpoint {
-        let dir = checkpoint_dir(dir)?;
-        let (file, policy) = load(&dir)?;
-        let a = &file.arch;
-        let activation = match a.activation {
-            Activation::Relu => "relu",
-            Activation::Tanh => "tanh",
-        };
-        println!(
-            "checkpoint: {} ({}, {}-{}-{}-{} {}{}, {}, {} parameters)",
-            dir.display(),
-            file.env_id,
-            a.obs_dim,
-            a.hidden,
-            a.hidden,
-            a.action.head_outputs(),
-            activation,
-            if a.shared_backbone {
-                ", shared backbone"
-            } else {
-                ""
-            },
-            a.action,
-            policy.num_params(),
-        );
-        let eval = evaluate_greedy(
-            &policy,
-            &file.env_id,
-            args.episodes as usize,
-            args.seed,
-            None,
-        )
-        .map_err(anyhow::Error::msg)
-        .context("evaluation failed")?;
-        println!(
-            "greedy episodes: {} (seeds {}..={})",
-            eval.returns.len(),
-            args.seed,
-            args.seed.wrapping_add(args.episodes - 1)
-        );
-        println!("mean return: {:.2}", eval.mean);
-        println!("std:         {:.2}", eval.std);
-        println!("min:         {:.0}", eval.min);
-        println!("max:         {:.0}", eval.max);
-        if let Some(gif_path) = &args.gif {
-            if file.env_id != CartPole::ID {
-                bail!(
-                    "--gif renders {} only, this policy is for {}",
-                    CartPole::ID,
-                    file.env_id
-                );
-            }
-            let states = play_episode(&policy, args.seed)?;
-            write_gif(gif_path, &states)
-                .with_context(|| format!("writing {}", gif_path.display()))?;
-            println!(
-                "gif: {} ({} steps, seed {})",
-                gif_path.display(),
-                states.len() - 1,
-                args.seed
-            );
+    let report = build_report(args, !args.json)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else if let Some(plots) = &report.plots {
+        for p in plots {
+            println!("plot: {}", p.display());
         }
+    }
+    Ok(())
+}
+
+/// Evaluates, draws and plots as `args` ask; with `print`, writes the text lines as it goes.
+fn build_report(args: &Args, print: bool) -> Result<Report> {
+    let mut report = Report {
+        eval: None,
+        plots: None,
+    };
+    if let Some(dir) = &args.checkpoint {
+        report.eval = Some(evaluate_checkpoint(args, dir, print)?);
     } else if args.gif.is_some() {
         bail!("--gif needs --checkpoint");
     }
@@ -129,13 +147,120 @@ fn run(args: &Args) -> Result<()> {
             Some(t) => t,
             None => threshold_of_run(run_dir)?,
         };
-        for p in
-            proxima_learner::plots::write_plots(run_dir, threshold).map_err(anyhow::Error::msg)?
-        {
-            println!("plot: {}", p.display());
-        }
+        report.plots = Some(
+            proxima_learner::plots::write_plots(run_dir, threshold).map_err(anyhow::Error::msg)?,
+        );
     }
-    Ok(())
+    Ok(report)
+}
+
+fn evaluate_checkpoint(args: &Args, dir: &Path, print: bool) -> Result<EvalReport> {
+    let dir = checkpoint_dir(dir)?;
+    let (file, policy) = load(&dir)?;
+    if print {
+        println!(
+            "checkpoint: {} ({})",
+            dir.display(),
+            describe(&file, &policy)
+        );
+    }
+    let eval = evaluate_greedy(
+        &policy,
+        &file.env_id,
+        args.episodes as usize,
+        args.seed,
+        None,
+    )
+    .map_err(anyhow::Error::msg)
+    .context("evaluation failed")?;
+    let seeds: Vec<u64> = (0..args.episodes)
+        .map(|i| args.seed.wrapping_add(i))
+        .collect();
+    if print {
+        // Whole returns (CartPole, Acrobot, MountainCar) without decimals.
+        let whole = eval.returns.iter().all(|r| r.fract() == 0.0);
+        let p = if whole { 0 } else { 2 };
+        println!(
+            "greedy episodes: {} (seeds {}..={})",
+            eval.returns.len(),
+            args.seed,
+            seeds.last().copied().unwrap_or(args.seed)
+        );
+        println!("mean return: {:.2}", eval.mean);
+        println!("std:         {:.2}", eval.std);
+        println!("min:         {:.p$}", eval.min);
+        println!("max:         {:.p$}", eval.max);
+    }
+    let gif = match &args.gif {
+        None => None,
+        Some(path) => {
+            let episode = episode::play_greedy(&policy, &file.env_id, args.seed)?;
+            let frames = scenes::write_episode_gif(path, &episode)
+                .with_context(|| format!("writing {}", path.display()))?;
+            let g = GifReport {
+                path: path.clone(),
+                seed: args.seed,
+                steps: episode.len(),
+                frames,
+                episode_return: episode.episode_return,
+            };
+            if print {
+                println!(
+                    "gif: {} ({} steps, seed {}, return {:.2}, {} frames)",
+                    g.path.display(),
+                    g.steps,
+                    g.seed,
+                    g.episode_return,
+                    g.frames
+                );
+            }
+            Some(g)
+        }
+    };
+    Ok(EvalReport {
+        checkpoint: dir,
+        env_id: file.env_id.clone(),
+        arch: file.arch.clone(),
+        parameters: policy.num_params(),
+        episodes: eval.returns.len(),
+        seeds,
+        returns: eval.returns,
+        mean: eval.mean,
+        std: eval.std,
+        min: eval.min,
+        max: eval.max,
+        gif,
+    })
+}
+
+/// `CartPole-v1, 4-64-64-2 tanh, categorical over 2 actions, 9155 parameters`.
+fn describe(file: &PolicyFile, policy: &Policy) -> String {
+    let a = &file.arch;
+    let activation = match a.activation {
+        Activation::Relu => "relu",
+        Activation::Tanh => "tanh",
+    };
+    format!(
+        "{}, {}-{}-{}-{} {}{}, {}{}, {} parameters",
+        file.env_id,
+        a.obs_dim,
+        a.hidden,
+        a.hidden,
+        a.action.head_outputs(),
+        activation,
+        if a.shared_backbone {
+            ", shared backbone"
+        } else {
+            ""
+        },
+        a.action,
+        if a.normalize_observations {
+            ", observations normalised"
+        } else {
+            ""
+        },
+        policy.num_params(),
+    )
 }
 
 /// `dir` itself when it holds policy.json, else `dir/checkpoint` when that does.
@@ -174,29 +299,6 @@ fn load(dir: &Path) -> Result<(PolicyFile, Policy)> {
     Ok((file, policy))
 }
 
-/// The `[x, x_dot, theta, theta_dot]` states of one greedy CartPole-v1 episode seeded with
-/// `seed`: the reset state, then one per step.
-fn play_episode(policy: &Policy, seed: u64) -> Result<Vec<[f64; 4]>> {
-    let mut env = CartPole::new();
-    let mut obs = env.reset_array(Some(seed));
-    let mut states = vec![env.state()];
-    let dist = policy.arch().action;
-    let mut params = vec![0f32; dist.param_dim()];
-    let mut action = vec![0f32; dist.action_dim()];
-    let mut value = [0f32];
-    loop {
-        policy.infer_host(&obs, 1, false, &mut params, &mut value)?;
-        dist.greedy(&params, &mut action);
-        let action = action[0] as i64;
-        let (next, _reward, terminated, truncated) = env.step_discrete(action)?;
-        states.push(env.state());
-        obs = next;
-        if terminated || truncated {
-            return Ok(states);
-        }
-    }
-}
-
 /// The reward threshold that a run trained against, from its config.toml (475, CartPole-v1's,
 /// when the file or the key is missing).
 fn threshold_of_run(run_dir: &Path) -> Result<f64> {
@@ -216,202 +318,97 @@ fn threshold_of_run(run_dir: &Path) -> Result<f64> {
     }
 }
 
-// ---- The GIF: drawn by hand into an indexed buffer, one frame every 2nd step. ----
-
-const WIDTH: usize = 600;
-const HEIGHT: usize = 400;
-/// Pixels per metre: [-2.4, 2.4] (where the episode terminates) spans the width less margins.
-const SCALE: f64 = (WIDTH as f64 - 60.0) / (2.0 * 2.4);
-const CART_W: f64 = 50.0;
-const CART_H: f64 = 30.0;
-/// Centre line of the cart.
-const CART_Y: f64 = 290.0;
-/// The pole is 1 m long (CartPole's half-length is 0.5 m) and 10 px thick.
-const POLE_LEN: f64 = SCALE * 1.0;
-const POLE_W: f64 = 10.0;
-/// Steps per frame and the delay of each frame in 1/100 s: CartPole's tau is 0.02 s, so
-/// 2 steps per 4/100 s plays the episode in real time (50 steps per second).
-const STEPS_PER_FRAME: usize = 2;
-const FRAME_DELAY: u16 = 4;
-/// The last frame stays up a second before the animation loops.
-const LAST_FRAME_DELAY: u16 = 100;
-const MAX_STEPS: f64 = 500.0;
-
-const BG: u8 = 0;
-const TRACK: u8 = 1;
-const CART: u8 = 2;
-const POLE: u8 = 3;
-const AXLE: u8 = 4;
-const LIMIT: u8 = 5;
-const PROGRESS: u8 = 6;
-const PALETTE: [u8; 24] = [
-    255, 255, 255, // background
-    90, 90, 90, // track
-    40, 40, 40, // cart
-    202, 152, 101, // pole
-    129, 132, 203, // axle
-    214, 39, 40, // the x = ±2.4 limits
-    170, 200, 230, // progress bar (steps out of 500)
-    0, 0, 0, // unused
-];
-
-fn fill_rect(buf: &mut [u8], x0: f64, y0: f64, x1: f64, y1: f64, color: u8) {
-    let xa = x0.round().clamp(0.0, WIDTH as f64) as usize;
-    let xb = x1.round().clamp(0.0, WIDTH as f64) as usize;
-    let ya = y0.round().clamp(0.0, HEIGHT as f64) as usize;
-    let yb = y1.round().clamp(0.0, HEIGHT as f64) as usize;
-    for y in ya..yb {
-        buf[y * WIDTH + xa..y * WIDTH + xb].fill(color);
-    }
-}
-
-/// A segment of thickness `w` from `(ax, ay)` to `(bx, by)` with round ends: every pixel
-/// whose centre is within `w / 2` of the segment.
-fn thick_line(buf: &mut [u8], (ax, ay): (f64, f64), (bx, by): (f64, f64), w: f64, color: u8) {
-    let r = w / 2.0;
-    let (dx, dy) = (bx - ax, by - ay);
-    let len2 = (dx * dx + dy * dy).max(1e-12);
-    let lo_x = (ax.min(bx) - r).floor().max(0.0) as usize;
-    let hi_x = ((ax.max(bx) + r).ceil().max(0.0) as usize).min(WIDTH);
-    let lo_y = (ay.min(by) - r).floor().max(0.0) as usize;
-    let hi_y = ((ay.max(by) + r).ceil().max(0.0) as usize).min(HEIGHT);
-    for y in lo_y..hi_y {
-        for x in lo_x..hi_x {
-            let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
-            let t = (((px - ax) * dx + (py - ay) * dy) / len2).clamp(0.0, 1.0);
-            let (ex, ey) = (px - ax - t * dx, py - ay - t * dy);
-            if ex * ex + ey * ey <= r * r {
-                buf[y * WIDTH + x] = color;
-            }
-        }
-    }
-}
-
-/// Screen x of the track position `x` (metres).
-fn screen_x(x: f64) -> f64 {
-    WIDTH as f64 / 2.0 + x * SCALE
-}
-
-/// One frame: the track with its limits, the cart at `x`, the pole at angle `theta`
-/// (radians from upright, positive leaning right), a progress bar of `step` out of 500.
-fn draw_frame(buf: &mut [u8], state: &[f64; 4], step: usize) {
-    buf.fill(BG);
-    let [x, _, theta, _] = *state;
-    fill_rect(
-        buf,
-        0.0,
-        0.0,
-        WIDTH as f64 * (step as f64 / MAX_STEPS).min(1.0),
-        8.0,
-        PROGRESS,
-    );
-    let track_y = CART_Y + CART_H / 2.0;
-    fill_rect(buf, 0.0, track_y, WIDTH as f64, track_y + 2.0, TRACK);
-    for limit in [-2.4, 2.4] {
-        let sx = screen_x(limit);
-        fill_rect(
-            buf,
-            sx - 1.5,
-            track_y - 40.0,
-            sx + 1.5,
-            track_y + 12.0,
-            LIMIT,
-        );
-    }
-    let cx = screen_x(x);
-    fill_rect(
-        buf,
-        cx - CART_W / 2.0,
-        CART_Y - CART_H / 2.0,
-        cx + CART_W / 2.0,
-        CART_Y + CART_H / 2.0,
-        CART,
-    );
-    let axle = (cx, CART_Y - CART_H / 4.0);
-    let tip = (
-        axle.0 + POLE_LEN * theta.sin(),
-        axle.1 - POLE_LEN * theta.cos(),
-    );
-    thick_line(buf, axle, tip, POLE_W, POLE);
-    thick_line(buf, axle, axle, POLE_W * 0.8, AXLE);
-}
-
-/// Writes the episode `states` (reset state first) as a looping animated GIF.
-fn write_gif(path: &Path, states: &[[f64; 4]]) -> Result<()> {
-    let file = std::fs::File::create(path)?;
-    let mut encoder = gif::Encoder::new(
-        std::io::BufWriter::new(file),
-        WIDTH as u16,
-        HEIGHT as u16,
-        &PALETTE,
-    )?;
-    encoder.set_repeat(gif::Repeat::Infinite)?;
-    let mut buf = vec![BG; WIDTH * HEIGHT];
-    let last = states.len().saturating_sub(1);
-    let mut steps: Vec<usize> = (0..=last).step_by(STEPS_PER_FRAME).collect();
-    if steps.last() != Some(&last) {
-        steps.push(last);
-    }
-    for &step in &steps {
-        draw_frame(&mut buf, &states[step], step);
-        let mut frame =
-            gif::Frame::from_indexed_pixels(WIDTH as u16, HEIGHT as u16, &buf[..], None);
-        frame.delay = if step == last {
-            LAST_FRAME_DELAY
-        } else {
-            FRAME_DELAY
-        };
-        encoder.write_frame(&frame)?;
-    }
-    encoder
-        .into_inner()?
-        .into_inner()
-        .map_err(|e| e.into_error())?
-        .sync_all()?;
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proxima_learner::PpoConfig;
+
+    /// A checkpoint of an untrained policy for `env_id` (the fast preset's network) in a
+    /// new temporary directory.
+    fn untrained_checkpoint(env_id: &str, tag: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("proxima-evaluate-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let env = proxima_envs::VecEnv::new(env_id, 1).unwrap();
+        let arch = PpoConfig::preset_for(proxima_learner::Preset::Fast, env_id).policy_arch(
+            env.obs_dim(),
+            proxima_rollout::distribution_for(&env.spec().action_space),
+        );
+        let policy = Policy::new(&arch, Device::Cpu).unwrap();
+        proxima_policy::checkpoint::write_policy(
+            &dir,
+            env_id,
+            &arch,
+            &policy.to_flat_vec().unwrap(),
+        )
+        .unwrap();
+        dir
+    }
 
     #[test]
-    fn gif_frames_show_cart_and_pole() {
-        // Five states: the cart moving right, the pole leaning right.
-        let states: Vec<[f64; 4]> = (0..5)
-            .map(|i| [0.3 * i as f64, 0.0, 0.05 * i as f64, 0.0])
+    fn json_report_has_every_field() {
+        let dir = untrained_checkpoint("Pendulum-v1", "json");
+        let gif = dir.join("episode.gif");
+        let args = Args::try_parse_from([
+            "evaluate".as_ref(),
+            "--checkpoint".as_ref(),
+            dir.as_os_str(),
+            "--episodes".as_ref(),
+            "3".as_ref(),
+            "--seed".as_ref(),
+            "4".as_ref(),
+            "--gif".as_ref(),
+            gif.as_os_str(),
+            "--json".as_ref(),
+        ])
+        .unwrap();
+        let report = build_report(&args, false).unwrap();
+        let text = serde_json::to_string(&report).unwrap();
+        assert!(!text.contains('\n'), "one line: {text}");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["env_id"], "Pendulum-v1");
+        assert_eq!(v["checkpoint"], dir.to_str().unwrap());
+        assert_eq!(v["episodes"], 3);
+        assert_eq!(v["seeds"], serde_json::json!([4, 5, 6]));
+        assert_eq!(v["arch"]["action"]["kind"], "diag_gaussian");
+        assert_eq!(v["arch"]["normalize_observations"], true);
+        let returns: Vec<f64> = v["returns"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_f64().unwrap())
             .collect();
-        let path =
-            std::env::temp_dir().join(format!("proxima-evaluate-{}.gif", std::process::id()));
-        write_gif(&path, &states).unwrap();
-        let mut options = gif::DecodeOptions::new();
-        options.set_color_output(gif::ColorOutput::Indexed);
-        let mut decoder = options
-            .read_info(std::fs::File::open(&path).unwrap())
-            .unwrap();
-        assert_eq!(
-            (decoder.width(), decoder.height()),
-            (WIDTH as u16, HEIGHT as u16)
+        assert_eq!(returns.len(), 3);
+        let mean = returns.iter().sum::<f64>() / 3.0;
+        assert!((v["mean"].as_f64().unwrap() - mean).abs() < 1e-9, "{v}");
+        let min = returns.iter().copied().fold(f64::INFINITY, f64::min);
+        assert_eq!(v["min"].as_f64().unwrap(), min);
+        assert!(v["std"].as_f64().unwrap() >= 0.0);
+        assert!(v["max"].as_f64().unwrap() >= v["mean"].as_f64().unwrap());
+        // The drawn episode is the evaluation's first (seed 4): Pendulum's 200 steps, the
+        // same return up to the rounding of a batch of 3 against a batch of 1 in libtorch's
+        // matrix products (bit for bit against an evaluation of one episode: see
+        // episode::tests).
+        assert_eq!(v["gif"]["seed"], 4);
+        assert_eq!(v["gif"]["steps"], 200);
+        assert_eq!(v["gif"]["frames"], 201);
+        let r = v["gif"]["return"].as_f64().unwrap();
+        assert!(
+            (r - returns[0]).abs() <= 1e-4 * returns[0].abs(),
+            "{r} vs {}",
+            returns[0]
         );
-        let mut frames = Vec::new();
-        while let Some(f) = decoder.read_next_frame().unwrap() {
-            frames.push((f.delay, f.buffer.to_vec()));
-        }
-        // Steps 0, 2, 4: every 2nd step, the last one held longer.
-        assert_eq!(frames.len(), 3);
-        assert_eq!(frames[0].0, FRAME_DELAY);
-        assert_eq!(frames[2].0, LAST_FRAME_DELAY);
-        let last = &frames[2].1;
-        // The cart is drawn where x = 1.2 m puts it.
-        let cx = screen_x(1.2) as usize;
-        assert_eq!(last[CART_Y as usize * WIDTH + cx], CART);
-        // The pole leans right: its pixels above the cart lie right of the axle.
-        let y = (CART_Y - CART_H / 4.0 - POLE_LEN * 0.9) as usize;
-        let row = &last[y * WIDTH..(y + 1) * WIDTH];
-        let pole_x: Vec<usize> = (0..WIDTH).filter(|&x| row[x] == POLE).collect();
-        assert!(!pole_x.is_empty());
-        assert!(pole_x.iter().all(|&x| x > cx + 10), "{pole_x:?} vs {cx}");
-        std::fs::remove_file(&path).unwrap();
+        assert!(gif.is_file());
+        assert!(v.get("plots").is_none());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn gif_needs_a_known_environment_and_a_checkpoint() {
+        let args = Args::try_parse_from(["evaluate", "--plots", "/nonexistent", "--gif", "x.gif"])
+            .unwrap();
+        let e = build_report(&args, false).unwrap_err().to_string();
+        assert!(e.contains("--gif needs --checkpoint"), "{e}");
     }
 
     #[test]
