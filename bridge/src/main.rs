@@ -139,6 +139,15 @@ fn main() {
         opts.instance = i.clone();
     }
 
+    // One line per panic: the tunnel's Zenoh relay panics on a sample shorter than its
+    // header (the loop catches it, counts it as malformed and goes on).
+    std::panic::set_hook(Box::new(|info| {
+        let location = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        eprintln!("bridge: panic{location}: {info}");
+    }));
     proxima_protocol::shutdown::install();
     let code = match run_bridge(&opts) {
         Ok(BridgeExit::Stopped) => exit_code::STOPPED,

@@ -1,6 +1,8 @@
 //! What one bridge is asked to do.
 
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// The bridge's part in the run.
@@ -107,6 +109,8 @@ pub struct BridgeOptions {
     pub instance: String,
     /// Print only errors and the ready line.
     pub quiet: bool,
+    /// Set to stop this bridge (besides SIGINT/SIGTERM): for bridges run on a thread.
+    pub stop: Arc<AtomicBool>,
 }
 
 impl BridgeOptions {
@@ -126,6 +130,7 @@ impl BridgeOptions {
             stats_file: None,
             instance: format!("{}-{}", std::process::id(), proxima_protocol::unix_ms_now()),
             quiet: false,
+            stop: Arc::new(AtomicBool::new(false)),
         }
     }
 

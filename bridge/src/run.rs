@@ -137,7 +137,7 @@ fn obtain_ids(
                 ))))
             }
         }
-        if stop_requested() {
+        if stop_requested() || opts.stop.load(std::sync::atomic::Ordering::Relaxed) {
             return Ok(Err(BridgeExit::Stopped));
         }
         if started.elapsed() > opts.learner_timeout {
@@ -396,7 +396,8 @@ fn drive(
         let now = Instant::now();
         let hosts_present = lock(shared).present().count();
         let run_ended = keeper.as_ref().is_some_and(|k| k.saw_stop());
-        if (stop_requested() || run_ended) && stopping_since.is_none() {
+        let stop = stop_requested() || opts.stop.load(std::sync::atomic::Ordering::Relaxed);
+        if (stop || run_ended) && stopping_since.is_none() {
             stopping_since = Some(now);
             if side == Side::Learner && hosts_present > 0 {
                 say(

@@ -403,3 +403,34 @@ fn a_host_of_another_run_is_refused() {
 fn run_cmd_timeout(cmd: &mut Command) -> Output {
     run(cmd, Duration::from_secs(60))
 }
+
+/// Ctrl-C on the learner's host (SIGINT to its launch) stops the other host too: the
+/// learner's stop crosses the bridges, that host's actors exit, its launch ends with 0; the
+/// learner's host ends with 130, its checkpoint kept.
+#[test]
+fn ctrl_c_on_the_learner_host_stops_the_other_hosts() {
+    let dir = TempDir::new("bintr");
+    let run = unique_run("bintr");
+    let port = free_port();
+    let mut learner = Some(spawn(long_run(
+        &mut learner_host(&run, &dir, port, 1, 2),
+        100_000,
+    )));
+    let remote = spawn(&mut other_host(&run, "hosti", port, 2));
+    wait_for_rows(&dir, 20, Duration::from_secs(60), &mut learner);
+    let learner = learner.unwrap();
+    kill(learner.id(), libc::SIGINT);
+    let l = wait_with_timeout(learner, Duration::from_secs(30));
+    let r = wait_with_timeout(remote, Duration::from_secs(30));
+    assert_eq!(
+        l.code(),
+        Some(130),
+        "learner's host:\n{}\n{}",
+        l.stdout,
+        l.stderr
+    );
+    assert_eq!(r.code(), Some(0), "other host:\n{}\n{}", r.stdout, r.stderr);
+    assert!(dir.path().join("checkpoint").join("state.json").exists());
+    assert_clean(&run, None);
+    assert_clean(&run, Some("hosti"));
+}
