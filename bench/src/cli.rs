@@ -15,6 +15,9 @@ pub enum Section {
     Learner,
     /// Rollout and weights latency and bandwidth over iceoryx2.
     Transport,
+    /// The same through the bridge (iceoryx2's Zenoh tunnel) between two domains standing for
+    /// two hosts, the bridge's pacing, and time to solved with 2 remote against 2 local actors.
+    Tunnel,
     /// The Python references (tutorial in PyTorch, Stable-Baselines3, CleanRL-style) run on
     /// the spot; only with --peers or --only peers (a first run installs them into .venv/).
     Peers,
@@ -26,11 +29,12 @@ pub enum Section {
 
 impl Section {
     /// Every section, in the order they run and print.
-    pub const ALL: [Section; 6] = [
+    pub const ALL: [Section; 7] = [
         Section::Time,
         Section::Actor,
         Section::Learner,
         Section::Transport,
+        Section::Tunnel,
         Section::Peers,
         Section::Suite,
     ];
@@ -49,7 +53,7 @@ pub struct Seeds(pub Vec<u64>);
 #[derive(Debug, Parser)]
 #[command(name = "proxima-bench", version)]
 pub struct Cli {
-    /// Sections to run, comma-separated (default: time, actor, learner, transport; peers
+    /// Sections to run, comma-separated (default: time, actor, learner, transport, tunnel; peers
     /// and suite are added by --peers, suite by --suite-peers)
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<Section>,

@@ -14,6 +14,9 @@
 //!   `nn::Linear`, `nn::Adam` and `clip_grad_norm` (what the learner benchmark compares to).
 //! - [`transport`]: rollout publish-to-receive latency and bandwidth, weights broadcast
 //!   latency to N subscribers, over the run's real iceoryx2 services.
+//! - [`tunnel`]: the same through the bridge (iceoryx2's Zenoh tunnel) between two iceoryx2
+//!   domains standing for two hosts, the bridge's pacing (idle CPU, latency), and time to
+//!   solved with 2 remote actors against 2 local ones.
 //! - [`peers`]: `--peers`, the Python references run through `scripts/peers` over the same
 //!   seeds, and their ratios to proxima's time to solved.
 //! - [`suite`]: the classic-control suite (`--only suite`): `launch --actors 2 --env-id X`
@@ -37,6 +40,7 @@ pub mod stats;
 pub mod suite;
 pub mod time_to_solved;
 pub mod transport;
+pub mod tunnel;
 
 use anyhow::{Context, Result};
 use cli::{Cli, Section, Worker};
@@ -234,6 +238,48 @@ pub fn run(cli: Cli) -> Result<()> {
                      at publish, latency = after receive_newer in each subscriber process − version."
                         .to_string(),
                 );
+            }
+            Section::Tunnel => {
+                let launch = match &cli.launch {
+                    Some(p) => p.clone(),
+                    None => sibling("launch")?,
+                };
+                let opts = tunnel::TunnelOptions {
+                    bridge: launch.with_file_name("bridge"),
+                    launch,
+                    rollout_sizes: vec![(64, 8), (128, 64)],
+                    latency_messages: if cli.quick { 40 } else { 1000 },
+                    interval_us: 2000,
+                    throughput_rollouts: if cli.quick { 50 } else { 2000 },
+                    weights_messages: if cli.quick { 40 } else { 500 },
+                    num_params: proxima_learner::PpoConfig::fast()
+                        .policy_arch(
+                            transport::OBS_DIM as usize,
+                            proxima_policy::ActionDistribution::Categorical { num_actions: 2 },
+                        )
+                        .num_params(),
+                    pacings: vec![None, Some(1), Some(10)],
+                    idle_seconds: if cli.quick { 0.5 } else { 3.0 },
+                    seeds: if cli.quick { 1 } else { cli.seeds },
+                    run_timeout: Duration::from_secs(300),
+                    work_dir: std::env::temp_dir()
+                        .join(format!("proxima-bench-tunnel-{}", std::process::id())),
+                };
+                rows.extend(tunnel::run(&opts, &progress)?);
+                let _ = std::fs::remove_dir_all(&opts.work_dir);
+                notes.push(format!(
+                    "tunnel: two iceoryx2 domains of this machine stand for two hosts (the learner's in the default domain, \
+                     the other with PROXIMA_DOMAIN=tb), one real `bridge` process each, Zenoh over 127.0.0.1; this process \
+                     publishes in one domain and receives in the other, so both stamps are CLOCK_MONOTONIC of one machine. \
+                     rollout: header.seq = ns just before send(), latency = after the validating RolloutSubscriber::receive on \
+                     the learner's side, one rollout every {} µs; back to back: the send waits up to 2 s for room; weights: \
+                     version = ns at publish, latency = after receive_newer on the other side; back to back: newest versions \
+                     received per second. pacing: both bridges' utime+stime over {:.1} s idle (% of one core each), then the \
+                     T=64 E=8 latency. time to solved: `launch --actors 2 --quiet --seed S` against `launch --actors 0 \
+                     --listen … --remote-actors 2` with `launch --join … --actors 2` beside it, S = 1..{}, the order \
+                     alternating by seed; seconds from spawn to the learner host's exit.",
+                    opts.interval_us, opts.idle_seconds, opts.seeds
+                ));
             }
             Section::Peers => {
                 let opts = peers::PeersOptions {

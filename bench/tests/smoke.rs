@@ -42,7 +42,7 @@ fn every_section_runs_once_with_tiny_sizes() {
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let _ = std::fs::remove_file(&out);
     let rows = json["rows"].as_array().unwrap();
-    for section in ["time", "actor", "learner", "transport"] {
+    for section in ["time", "actor", "learner", "transport", "tunnel"] {
         assert!(
             rows.iter().any(|r| r["section"] == section),
             "no {section} rows in {json}"
@@ -54,6 +54,12 @@ fn every_section_runs_once_with_tiny_sizes() {
         let run = format!("bench-{pid}-{k}");
         let left = proxima_protocol::leftover_files(&run);
         assert!(left.is_empty(), "{run} left {left:?}");
+        // The tunnel section's runs, in both of their domains.
+        let run = format!("bt-{}-{k}", pid % 1_000_000);
+        for domain in [None, Some("tb")] {
+            let root = proxima_protocol::run_root_in(&run, domain);
+            assert!(!root.exists(), "{run} left {}", root.display());
+        }
     }
 }
 
