@@ -13,7 +13,7 @@ use std::process::Child;
 use std::time::{Duration, Instant};
 
 use super::bridge::{bridge_exit, BridgeChild, BridgeEvent};
-use super::{describe, exit_code, role_binary, sibling_binary, signal, spawn, LaunchArgs};
+use super::{actor_binary, describe, exit_code, sibling_binary, signal, spawn, LaunchArgs};
 
 struct Slot {
     id: u32,
@@ -72,7 +72,7 @@ pub(crate) fn run_join(args: &LaunchArgs) -> Result<i32> {
         eprintln!("launch: error: --join starts no learner: --resume and --run-dir belong to the learner's host");
         return Ok(exit_code::USAGE);
     }
-    let actor_bin = role_binary("actor")?;
+    let actor_bin = actor_binary(args)?;
     let bridge_bin = sibling_binary("bridge")?;
 
     shutdown::install();

@@ -76,6 +76,11 @@ pub struct LaunchArgs {
     /// Restarts of one actor before launch gives up on the run
     #[arg(long, default_value_t = 5)]
     pub max_actor_restarts: u32,
+    /// Start each actor with this program instead of proxima's actor; it gets the actor's
+    /// flags (--run, --actor-id, --quiet). For example python/.venv/bin/proxima-actor, the
+    /// Python actor that steps Gymnasium's own environments (made by scripts/python-actor-env)
+    #[arg(long, value_name = "PROGRAM")]
+    pub actor_program: Option<PathBuf>,
     /// Print only the final lines
     #[arg(long)]
     pub quiet: bool,
@@ -173,6 +178,25 @@ fn role_binary(name: &str) -> Result<RoleBinary> {
         program: sibling_binary(name)?,
         first_arg: None,
     })
+}
+
+/// The actors' program: `--actor-program` when given (it must exist), else the actor role.
+fn actor_binary(args: &LaunchArgs) -> Result<RoleBinary> {
+    match &args.actor_program {
+        Some(program) => {
+            if !program.is_file() {
+                bail!(
+                    "--actor-program {}: no such program (for the Python actor run scripts/python-actor-env first)",
+                    program.display()
+                );
+            }
+            Ok(RoleBinary {
+                program: program.clone(),
+                first_arg: None,
+            })
+        }
+        None => role_binary("actor"),
+    }
 }
 
 fn sibling_binary(name: &str) -> Result<PathBuf> {
@@ -298,7 +322,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         return Ok(exit_code::USAGE);
     }
     let learner_bin = role_binary("learner")?;
-    let actor_bin = role_binary("actor")?;
+    let actor_bin = actor_binary(&args)?;
     let bridge_bin = if listening {
         Some(sibling_binary("bridge")?)
     } else {

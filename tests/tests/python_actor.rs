@@ -829,3 +829,32 @@ fn python_actor_serves_continuous_and_other_discrete_environments() {
         assert_no_leftovers(&run);
     }
 }
+
+/// `launch --actor-program` starts the Python actor (the venv's console script) in place of
+/// the Rust actor, restarts and supervises it like one: two Python actors train CartPole-v1
+/// to solved and the run leaves nothing behind.
+#[test]
+fn launch_starts_python_actors() {
+    let program = python()
+        .parent()
+        .expect("the venv's bin folder")
+        .join("proxima-actor");
+    let dir = TempDir::new("py-launch");
+    let run_name = unique_run("pyl");
+    let out = proxima_tests::run(
+        Command::new(bin("launch"))
+            .args([
+                "--actors", "2", "--quiet", "--seed", "3", "--run", &run_name,
+            ])
+            .arg("--actor-program")
+            .arg(&program)
+            .arg("--run-dir")
+            .arg(dir.path()),
+        Duration::from_secs(180),
+    );
+    assert_eq!(out.code(), Some(0), "{}\n{}", out.stdout, out.stderr);
+    let s = summary(dir.path());
+    assert_eq!(s["solved"], true, "{s}");
+    assert_eq!(s["rejected_rollouts"], 0, "{s}");
+    assert_no_leftovers(&run_name);
+}
