@@ -10,9 +10,9 @@ use proxima_tests::*;
 use std::process::Command;
 use std::time::Duration;
 
-/// Training takes about a second (Pendulum-v1 to -170: about 200k steps, 10-30 s); the
-/// first `scripts/pytorch-env` call installs `.venv/` (about a minute on a fast link,
-/// ~2.9 GB), later ones only start Python.
+/// Training takes about a second (Pendulum-v1 to -180: ~85k steps, ~12 s; a fallback seed
+/// up to 500k steps, ~60 s); the first `scripts/pytorch-env` call installs `.venv/` (about
+/// a minute on a fast link, ~2.9 GB), later ones only start Python.
 const TRAIN_TIMEOUT: Duration = Duration::from_secs(300);
 const PYTHON_TIMEOUT: Duration = Duration::from_secs(1200);
 
