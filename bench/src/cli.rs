@@ -115,6 +115,30 @@ pub struct Cli {
     pub worker: Option<Worker>,
 }
 
+impl Cli {
+    /// The sections to run, in [`Section::ALL`]'s order: those of --only (default: every
+    /// section but peers and suite); --peers adds peers and suite (the suite with SB3),
+    /// --suite-peers adds suite.
+    pub fn sections(&self) -> Vec<Section> {
+        let added = |s: Section| match s {
+            Section::Peers => self.peers,
+            Section::Suite => self.peers || self.suite_peers,
+            _ => false,
+        };
+        Section::ALL
+            .into_iter()
+            .filter(|s| {
+                added(*s)
+                    || if self.only.is_empty() {
+                        !matches!(s, Section::Peers | Section::Suite)
+                    } else {
+                        self.only.contains(s)
+                    }
+            })
+            .collect()
+    }
+}
+
 /// Processes the benchmark starts itself with (hidden from --help).
 #[derive(Debug, Subcommand)]
 pub enum Worker {
@@ -163,4 +187,63 @@ pub enum Worker {
         #[arg(long)]
         params: usize,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use Section::*;
+
+    fn sections(args: &[&str]) -> Vec<Section> {
+        Cli::try_parse_from(std::iter::once("proxima-bench").chain(args.iter().copied()))
+            .unwrap()
+            .sections()
+    }
+
+    /// The default run leaves peers and suite out; --peers adds both, --suite-peers the
+    /// suite; --only picks.
+    #[test]
+    fn section_selection() {
+        let default: Vec<Section> = Section::ALL
+            .into_iter()
+            .filter(|s| !matches!(s, Peers | Suite))
+            .collect();
+        assert!(default.contains(&Time) && default.contains(&Transport));
+        assert_eq!(sections(&[]), default);
+        assert_eq!(sections(&["--peers"]), Section::ALL.to_vec());
+        let mut with_suite = default.clone();
+        with_suite.push(Suite);
+        assert_eq!(sections(&["--suite-peers"]), with_suite);
+        assert_eq!(sections(&["--only", "suite"]), vec![Suite]);
+        assert_eq!(sections(&["--only", "suite", "--suite-peers"]), vec![Suite]);
+        assert_eq!(sections(&["--only", "peers"]), vec![Peers]);
+        assert_eq!(
+            sections(&["--only", "time", "--peers"]),
+            vec![Time, Peers, Suite]
+        );
+    }
+
+    #[test]
+    fn suite_flags() {
+        let cli = Cli::try_parse_from(["proxima-bench"]).unwrap();
+        assert_eq!(cli.suite_seeds, Seeds(vec![1, 2, 3, 4, 5]));
+        assert_eq!(cli.suite_peer_seeds, Seeds(vec![1, 2, 3]));
+        assert_eq!(cli.suite_envs.len(), 5);
+        assert!(cli.suite_peer_envs.is_none());
+        let cli = Cli::try_parse_from([
+            "proxima-bench",
+            "--suite-seeds",
+            "101-110",
+            "--suite-envs",
+            "Acrobot-v1,Pendulum-v1",
+            "--suite-peer-envs",
+            "Pendulum-v1",
+        ])
+        .unwrap();
+        assert_eq!(cli.suite_seeds.0, (101..=110).collect::<Vec<u64>>());
+        assert_eq!(cli.suite_envs, vec!["Acrobot-v1", "Pendulum-v1"]);
+        assert_eq!(cli.suite_peer_envs, Some(vec!["Pendulum-v1".to_string()]));
+        assert!(Cli::try_parse_from(["proxima-bench", "--suite-envs", "Pong-v5"]).is_err());
+        assert!(Cli::try_parse_from(["proxima-bench", "--suite-seeds", "3-1"]).is_err());
+    }
 }

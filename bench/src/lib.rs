@@ -93,23 +93,7 @@ pub fn run(cli: Cli) -> Result<()> {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
         .unwrap_or(0);
-    // --peers adds the peers and suite sections (the suite with SB3), --suite-peers the suite.
-    let added = |s: Section| match s {
-        Section::Peers => cli.peers,
-        Section::Suite => cli.peers || cli.suite_peers,
-        _ => false,
-    };
-    let sections: Vec<Section> = if cli.only.is_empty() {
-        Section::ALL
-            .into_iter()
-            .filter(|s| !matches!(s, Section::Peers | Section::Suite) || added(*s))
-            .collect()
-    } else {
-        Section::ALL
-            .into_iter()
-            .filter(|s| cli.only.contains(s) || added(*s))
-            .collect()
-    };
+    let sections = cli.sections();
     let machine = machine::Machine::detect(cli.torch_threads.max(1));
     let progress = |m: &str| eprintln!("proxima-bench: {m}");
     progress(&machine.line());
