@@ -256,9 +256,9 @@ pub fn run(cli: Cli) -> Result<()> {
                      the other with PROXIMA_DOMAIN=tb), one real `bridge` process each, Zenoh over 127.0.0.1; this process \
                      publishes in one domain and receives in the other, so both stamps are CLOCK_MONOTONIC of one machine. \
                      rollout: header.seq = ns just before send(), latency = after the validating RolloutSubscriber::receive on \
-                     the learner's side, one rollout every {} µs; back to back: the send waits up to 2 s for room; weights: \
-                     version = ns at publish, latency = after receive_newer on the other side; back to back: newest versions \
-                     received per second. pacing: both bridges' utime+stime over {:.1} s idle (% of one core each), then the \
+                     the learner's side, one rollout every {} µs; back to back: at most 32 in flight (actors are paced by the learner), the send \
+                     waits up to 2 s for room; weights: version = ns at publish, latency = after receive_newer on the other \
+                     side, versions seen = how many the subscriber took (it keeps only the newest). pacing: both bridges' utime+stime over {:.1} s idle (% of one core each), then the \
                      T=64 E=8 latency. time to solved: `launch --actors 2 --quiet --seed S` against `launch --actors 0 \
                      --listen … --remote-actors 2` with `launch --join … --actors 2` beside it, S = 1..{}, the order \
                      alternating by seed; seconds from spawn to the learner host's exit.",

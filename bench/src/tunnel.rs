@@ -9,12 +9,13 @@
 //!   domain waits on [`RolloutReadyListener`] and receives with [`RolloutSubscriber`] (which
 //!   validates it) and stamps the return. Path: iceoryx2 → bridge → Zenoh/TCP → bridge →
 //!   iceoryx2, with both bridges' wake-ups and copies.
-//! - **Rollout throughput**: the same, back to back (the send waits for queue room instead of
-//!   dropping); rate over the arrivals, drops counted.
+//! - **Rollout throughput**: the same, back to back with at most [`WINDOW`] rollouts in flight
+//!   (the send also waits for queue room instead of dropping); rate over the arrivals, losses
+//!   counted.
 //! - **Weights latency**: the learner-side [`WeightsPublisher`] publishes the fast preset's
 //!   weights, version = CLOCK_MONOTONIC ns; a thread in the other domain receives with
-//!   [`WeightsSubscriber::receive_newer`]. Back to back: versions delivered per second (the
-//!   subscriber keeps only the newest, so this is the rate a remote actor can follow).
+//!   [`WeightsSubscriber::receive_newer`]; how many versions it saw (it keeps only the newest:
+//!   one it missed was overtaken, not lost).
 //! - **Pacing**: the rollout latency and both bridges' idle CPU (utime + stime from
 //!   `/proc/<pid>/stat` over an idle interval, in % of one core) with the default
 //!   event-driven pacing and with fixed polling every 1 ms and 10 ms (`bridge --poll-ms`).
@@ -41,6 +42,9 @@ const SECTION: &str = "tunnel";
 const REMOTE: &str = "tb";
 const LEARNER_START: u64 = 1;
 const WARMUP: usize = 20;
+/// Rollouts in flight at most in the back-to-back case (32 remote actors' worth at the fast
+/// preset's pacing, half the learner's rollout queue).
+const WINDOW: usize = 32;
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -190,6 +194,8 @@ fn rollouts(
     interval_us: u64,
 ) -> Result<Vec<(u64, u64)>> {
     let run_l = run.to_string();
+    let arrived = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let arrived_rx = arrived.clone();
     let receiver = std::thread::spawn(move || -> Result<Vec<(u64, u64)>> {
         let node = node_in(&run_l, None, "bench-learner")?;
         let mut sub = RolloutSubscriber::new(&node)?;
@@ -210,6 +216,7 @@ fn rollouts(
                 match r {
                     Received::Valid(v) => {
                         stamps.push((v.header().seq, stats::mono_ns()));
+                        arrived_rx.store(stamps.len(), Ordering::Relaxed);
                         last = Instant::now();
                     }
                     Received::Rejected(why) => bail!("a rollout was rejected: {why}"),
@@ -232,10 +239,19 @@ fn rollouts(
     )?;
     let template = crate::transport::valid_payload(layout);
     let mut next = stats::mono_ns();
-    for _ in 0..count {
+    for sent in 0..count {
         if interval_us > 0 {
             stats::sleep_until_ns(next);
             next += interval_us * 1000;
+        } else {
+            // Back to back, at most WINDOW in flight: actors are paced by the learner (a few
+            // rollouts per policy version each), so this is the rate training can use.
+            let waited = Instant::now();
+            while sent - arrived.load(Ordering::Relaxed).min(sent) >= WINDOW
+                && waited.elapsed() < Duration::from_secs(1)
+            {
+                std::thread::sleep(Duration::from_micros(50));
+            }
         }
         let mut loan = publisher.loan_full()?;
         {
@@ -483,26 +499,19 @@ pub fn run(opts: &TunnelOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
     let p99 = stats::percentile(&lat, 99.0);
     rows.push(Row::from_samples(SECTION, &case, "latency", "ms", lat));
     rows.push(Row::value(SECTION, &case, "latency p99", "ms", p99));
-    // Back to back for a while: how many newest versions a remote subscriber takes per second.
-    let got = weights(&pair.run, opts.num_params, opts.weights_messages * 4, 0)?;
-    if got.len() >= 2 {
-        let secs = (got[got.len() - 1].1 - got[0].1).max(1) as f64 / 1e9;
-        let per_s = (got.len() - 1) as f64 / secs;
-        let mb = per_s * (opts.num_params * 4) as f64 / 1e6;
-        progress(&format!(
-            "tunnel: {case}: {per_s:.0} versions/s ({mb:.0} MB/s) received back to back ({} of {} sent)",
-            got.len(),
-            opts.weights_messages * 4
-        ));
-        rows.push(Row::value(
+    // Throughput: one version every interval; the subscriber keeps only the newest, so a
+    // version it never saw was overtaken by a newer one, not lost.
+    let per_s = 1e6 / opts.interval_us.max(1) as f64;
+    rows.push(
+        Row::value(
             SECTION,
             &case,
-            "newest versions received/s, back to back",
-            "1/s",
-            per_s,
-        ));
-        rows.push(Row::value(SECTION, &case, "throughput", "MB/s", mb));
-    }
+            &format!("versions seen at {per_s:.0}/s"),
+            "versions",
+            got.len() as f64,
+        )
+        .with_text(format!("{}/{}", got.len(), opts.weights_messages)),
+    );
     drop(pair);
 
     // Pacing: latency of the fast preset's rollout and idle CPU of both bridges.

@@ -106,7 +106,18 @@ pub struct Shared {
     pub rollout_bytes: AtomicUsize,
     /// The actor ids of the hosts (learner's host: the table it hands out).
     pub hosts: Mutex<HostTable>,
+    /// Samples taken in during the current `propagate()` (the loop resets it): at most
+    /// [`INGEST_PER_ROUND`] per service per round, so that the round ends, the tunnel sends
+    /// its wake-up event and the receiver drains its queue before more arrive.
+    pub ingested_this_round: Mutex<BTreeMap<u64, usize>>,
+    /// Set when a relay stopped at [`INGEST_PER_ROUND`]: the loop goes round again at once.
+    pub more_pending: std::sync::atomic::AtomicBool,
 }
+
+/// Samples of one service taken in per `propagate()` round at most (see
+/// [`Shared::ingested_this_round`]); a quarter of the rollout queue
+/// (`proxima_protocol::services::settings::ROLLOUT_BUFFER`).
+pub const INGEST_PER_ROUND: usize = proxima_protocol::services::settings::ROLLOUT_BUFFER / 4;
 
 impl Shared {
     /// Empty state for a bridge on `side`.
@@ -118,6 +129,8 @@ impl Shared {
             counters: Mutex::new(Counters::default()),
             rollout_bytes: AtomicUsize::new(0),
             hosts: Mutex::new(hosts),
+            ingested_this_round: Mutex::new(BTreeMap::new()),
+            more_pending: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -140,6 +153,30 @@ impl Shared {
     /// A copy of the counters.
     pub fn snapshot(&self) -> Counters {
         self.counters().clone()
+    }
+
+    /// Starts a `propagate()` round.
+    pub fn new_round(&self) {
+        self.ingested_this_round
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clear();
+        self.more_pending.store(false, Ordering::Relaxed);
+    }
+
+    /// Counts one sample taken in for relay `id`; `false` once its round's budget is spent.
+    fn take_budget(&self, id: u64) -> bool {
+        let mut m = self
+            .ingested_this_round
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let n = m.entry(id).or_default();
+        if *n >= INGEST_PER_ROUND {
+            self.more_pending.store(true, Ordering::Relaxed);
+            return false;
+        }
+        *n += 1;
+        true
     }
 }
 
@@ -323,12 +360,14 @@ impl RelayBuilder for PubSubBuilder<'_> {
             .publish_subscribe()
             .message_type_details();
         let service = RunService::of(self.static_config);
+        static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         Ok(PubSubRelay {
             inner: self.inner.create()?,
             service,
             header_size: details.user_header.size(),
             element_size: details.payload.size().max(1),
             shared: self.shared,
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
 }
@@ -355,6 +394,8 @@ pub struct PubSubRelay {
     header_size: usize,
     element_size: usize,
     shared: Arc<Shared>,
+    /// Tells this relay's round budget apart from the others'.
+    id: u64,
 }
 
 /// What the guarded loan function of [`PubSubRelay::receive`] ended with.
@@ -425,6 +466,9 @@ impl PublishSubscribeRelay<S> for PubSubRelay {
         loan: &mut LoanFn<'_, S, LoanError>,
     ) -> Result<Option<SampleMut<S>>, RelayError> {
         loop {
+            if !self.shared.take_budget(self.id) {
+                return Ok(None);
+            }
             let mut refused: Option<&'static str> = None;
             let received = {
                 let service = self.service;

@@ -483,8 +483,13 @@ pub fn preflight(opts: &BridgeOptions, timeout: Duration) -> Result<Preflight, S
             }
         }
         if started.elapsed() > timeout {
+            let tls = if endpoints.iter().any(|e| e.starts_with("tls/")) {
+                " (over TLS: is the learner's host there, and do the certificates fit? with --mtls it admits only certificates signed by its --tls-ca)"
+            } else {
+                ""
+            };
             break Preflight::Unreachable(format!(
-                "no learner's host answered at {} within {timeout:?}",
+                "no learner's host answered at {} within {timeout:?}{tls}",
                 endpoints.join(", ")
             ));
         }

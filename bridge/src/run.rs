@@ -443,6 +443,7 @@ fn drive(
                 };
         }
 
+        shared.new_round();
         match std::panic::catch_unwind(AssertUnwindSafe(|| tunnel.propagate())) {
             Ok(Ok(())) => {}
             Ok(Err(e)) => throttle.warn("propagate", || format!("tunnel propagation: {e}")),
@@ -585,6 +586,14 @@ fn drive(
         if recheck {
             // A wake-up's sample may still have been on its way into the tunnel's queue.
             timeout = timeout.min(Duration::from_millis(1));
+        }
+        if shared
+            .more_pending
+            .load(std::sync::atomic::Ordering::Relaxed)
+        {
+            // A relay stopped at its round's budget: the receivers have been woken by this
+            // round's events; go on after a moment in which they can drain.
+            timeout = timeout.min(Duration::from_micros(200));
         }
         recheck = wake.wait(timeout);
     }

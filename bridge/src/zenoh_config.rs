@@ -165,6 +165,11 @@ pub fn zenoh_config(
     gossip: {{ enabled: false }},
   }},
   adminspace: {{ enabled: false }},
+  qos: {{
+    publication: [
+      {{ key_exprs: ["iox2/publish_subscribe/**"], config: {{ congestion_control: "block" }} }},
+    ],
+  }},
   transport: {{
     shared_memory: {{ enabled: false }},
     link: {{

@@ -434,3 +434,112 @@ fn ctrl_c_on_the_learner_host_stops_the_other_hosts() {
     assert_clean(&run, None);
     assert_clean(&run, Some("hosti"));
 }
+
+/// A throwaway certificate authority with a certificate for the learner's host (localhost,
+/// 127.0.0.1) and one for a joining host, made with the `openssl` command.
+fn make_certificates(dir: &std::path::Path) {
+    let sh = |args: &str| {
+        let out = Command::new("sh")
+            .arg("-c")
+            .arg(args)
+            .current_dir(dir)
+            .output()
+            .expect("sh");
+        assert!(
+            out.status.success(),
+            "{args}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let key = "openssl genpkey -algorithm EC -pkeyopt ec_paramgen_curve:P-256 -out";
+    sh(&format!("{key} ca.key"));
+    sh("openssl req -x509 -new -key ca.key -days 2 -subj /CN=proxima-test-ca -out ca.pem");
+    for (name, san) in [
+        ("learner", "subjectAltName=DNS:localhost,IP:127.0.0.1"),
+        ("joiner", "subjectAltName=DNS:joiner"),
+    ] {
+        sh(&format!("{key} {name}.key"));
+        sh(&format!(
+            "openssl req -new -key {name}.key -subj /CN={name} -out {name}.csr"
+        ));
+        sh(&format!(
+            "printf '{san}\\n' > {name}.ext && openssl x509 -req -in {name}.csr -CA ca.pem -CAkey ca.key \
+             -CAcreateserial -days 2 -extfile {name}.ext -out {name}.pem"
+        ));
+    }
+}
+
+/// Mutual TLS between the hosts: with every certificate in place the remote actors solve
+/// CartPole-v1; a joining host without a client certificate gets no connection at all and
+/// gives up on its deadline.
+#[test]
+fn mutual_tls_admits_only_hosts_with_a_certificate() {
+    if Command::new("openssl").arg("version").output().is_err() {
+        panic!("this test needs the openssl command to make its certificates");
+    }
+    let certs = TempDir::new("certs");
+    make_certificates(certs.path());
+    let c = |f: &str| certs.path().join(f);
+    let dir = TempDir::new("btls");
+    let run = unique_run("btls");
+    let port = free_port();
+    let tls_ep = format!("tls/localhost:{port}");
+    let mut learner_cmd = Command::new(bin("launch"));
+    learner_cmd
+        .args(["--run", &run, "--actors", "0", "--remote-actors", "2"])
+        .args(["--listen", &tls_ep, "--mtls", "--seed", "24"])
+        .arg("--tls-cert")
+        .arg(c("learner.pem"))
+        .arg("--tls-key")
+        .arg(c("learner.key"))
+        .arg("--tls-ca")
+        .arg(c("ca.pem"))
+        .arg("--run-dir")
+        .arg(dir.path())
+        .env_remove(proxima_protocol::DOMAIN_ENV);
+    let learner = spawn(&mut learner_cmd);
+    // No client certificate: the learner's host closes the connection during the handshake.
+    let no_cert = proxima_tests::run(
+        Command::new(bin("launch"))
+            .args(["--run", &run, "--join", &tls_ep, "--actors", "2"])
+            .args(["--host", "nocert", "--mtls", "--learner-timeout", "4"])
+            .arg("--tls-ca")
+            .arg(c("ca.pem"))
+            .env(proxima_protocol::DOMAIN_ENV, "nocert"),
+        Duration::from_secs(60),
+    );
+    assert_ne!(
+        no_cert.code(),
+        Some(0),
+        "{}\n{}",
+        no_cert.stdout,
+        no_cert.stderr
+    );
+    assert!(
+        no_cert.stderr.contains("certificate")
+            || no_cert.stderr.contains("no learner's host answered"),
+        "{}",
+        no_cert.stderr
+    );
+    let remote = spawn(
+        Command::new(bin("launch"))
+            .args(["--run", &run, "--join", &tls_ep, "--actors", "2"])
+            .args(["--host", "hostj", "--mtls"])
+            .arg("--tls-ca")
+            .arg(c("ca.pem"))
+            .arg("--tls-cert")
+            .arg(c("joiner.pem"))
+            .arg("--tls-key")
+            .arg(c("joiner.key"))
+            .env(proxima_protocol::DOMAIN_ENV, "hostj"),
+    );
+    let l = wait_with_timeout(learner, RUN_TIMEOUT);
+    let r = wait_with_timeout(remote, RUN_TIMEOUT);
+    assert_eq!(l.code(), Some(0), "{}\n{}", l.stdout, l.stderr);
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(summary(dir.path())["solved"], true);
+    assert_eq!(host_row(&hosts_of(&dir), "hostj")["actors_contributed"], 2);
+    assert_clean(&run, None);
+    assert_clean(&run, Some("hostj"));
+    assert_clean(&run, Some("nocert"));
+}
