@@ -543,3 +543,110 @@ fn mutual_tls_admits_only_hosts_with_a_certificate() {
     assert_clean(&run, Some("hostj"));
     assert_clean(&run, Some("nocert"));
 }
+
+/// Two network namespaces joined by a veth pair, made (and removed) by this test, with
+/// addresses of their own (10.231.N.1 and .2); `None` when they cannot be made here (not
+/// root, no `ip`).
+struct Netns {
+    a: String,
+    b: String,
+    addr_a: String,
+}
+
+impl Netns {
+    fn create() -> Option<Netns> {
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } != 0 {
+            return None;
+        }
+        let n = std::process::id() % 200 + 20;
+        let (a, b) = (format!("pxta{n}"), format!("pxtb{n}"));
+        let (va, vb) = (format!("pxva{n}"), format!("pxvb{n}"));
+        let addr_a = format!("10.231.{n}.1");
+        let ns = Netns {
+            a: a.clone(),
+            b: b.clone(),
+            addr_a: addr_a.clone(),
+        };
+        let ip = |args: &[&str]| {
+            Command::new("ip")
+                .args(args)
+                .output()
+                .map(|o| o.status.success())
+                .unwrap_or(false)
+        };
+        let _ = ip(&["netns", "del", &a]);
+        let _ = ip(&["netns", "del", &b]);
+        let ok = ip(&["netns", "add", &a])
+            && ip(&["netns", "add", &b])
+            && ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])
+            && ip(&["link", "set", &va, "netns", &a])
+            && ip(&["link", "set", &vb, "netns", &b])
+            && ip(&["-n", &a, "addr", "add", &format!("{addr_a}/30"), "dev", &va])
+            && ip(&[
+                "-n",
+                &b,
+                "addr",
+                "add",
+                &format!("10.231.{n}.2/30"),
+                "dev",
+                &vb,
+            ])
+            && ip(&["-n", &a, "link", "set", &va, "up"])
+            && ip(&["-n", &b, "link", "set", &vb, "up"])
+            && ip(&["-n", &a, "link", "set", "lo", "up"])
+            && ip(&["-n", &b, "link", "set", "lo", "up"]);
+        // Dropping `ns` removes whatever was made.
+        ok.then_some(ns)
+    }
+
+    fn exec(&self, ns: &str, program: &std::path::Path) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns]).arg(program);
+        c
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        for ns in [&self.a, &self.b] {
+            let _ = Command::new("ip").args(["netns", "del", ns]).output();
+        }
+    }
+}
+
+/// The same run across two network namespaces joined by a veth pair (root only; the test
+/// makes and removes them): one local and two remote actors solve CartPole-v1, the other host
+/// reaching the learner's only at the learner namespace's own address.
+#[test]
+fn a_run_across_two_network_namespaces_solves_cartpole() {
+    let Some(ns) = Netns::create() else {
+        eprintln!("skipped: network namespaces cannot be made here (needs root and `ip netns`)");
+        return;
+    };
+    let dir = TempDir::new("bnetns");
+    let run = unique_run("bnetns");
+    let ep = format!("tcp/{}:7447", ns.addr_a);
+    let mut l = ns.exec(&ns.a, &bin("launch"));
+    l.args(["--run", &run, "--actors", "1", "--remote-actors", "2"])
+        .args(["--listen", &ep, "--seed", "25"])
+        .arg("--run-dir")
+        .arg(dir.path())
+        .env_remove(proxima_protocol::DOMAIN_ENV);
+    let learner = spawn(&mut l);
+    let mut r = ns.exec(&ns.b, &bin("launch"));
+    r.args([
+        "--run", &run, "--join", &ep, "--actors", "2", "--host", "nsb",
+    ])
+    .env(proxima_protocol::DOMAIN_ENV, "nsb");
+    let remote = spawn(&mut r);
+    let l = wait_with_timeout(learner, RUN_TIMEOUT);
+    let r = wait_with_timeout(remote, RUN_TIMEOUT);
+    assert_eq!(l.code(), Some(0), "{}\n{}", l.stdout, l.stderr);
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(summary(dir.path())["solved"], true);
+    assert_eq!(host_row(&hosts_of(&dir), "nsb")["actors_contributed"], 2);
+    assert_clean(&run, None);
+    assert_clean(&run, Some("nsb"));
+    drop(ns);
+}
