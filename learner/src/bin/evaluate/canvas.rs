@@ -232,9 +232,13 @@ pub fn write_gif(
     Ok(())
 }
 
-/// The frames of a GIF written by [`write_gif`]: `(delay, indexed pixels)` each (for tests).
+/// A decoded GIF: `(width, height)` and `(delay, indexed pixels)` per frame.
 #[cfg(test)]
-pub fn read_gif(path: &Path) -> ((u16, u16), Vec<(u16, Vec<u8>)>) {
+pub type DecodedGif = ((u16, u16), Vec<(u16, Vec<u8>)>);
+
+/// The frames of a GIF written by [`write_gif`] (for tests).
+#[cfg(test)]
+pub fn read_gif(path: &Path) -> DecodedGif {
     let mut options = gif::DecodeOptions::new();
     options.set_color_output(gif::ColorOutput::Indexed);
     let mut decoder = options

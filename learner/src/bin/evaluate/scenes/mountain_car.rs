@@ -145,6 +145,9 @@ mod tests {
         c.at(x, y)
     }
 
+    /// The valley's bottom: 3x = -pi/2, the curve flat.
+    const VALLEY: f64 = -std::f64::consts::FRAC_PI_6;
+
     #[test]
     fn car_flag_and_push_are_where_the_state_puts_them() {
         for (id, goal, other) in [
@@ -153,17 +156,17 @@ mod tests {
         ] {
             // In the valley, flat: the body straight above the curve, pushing right.
             let push: f32 = if id == "MountainCar-v0" { 2.0 } else { 1.0 };
-            let c = draw_one(id, &[-0.5236, 0.0], Some(&[push]));
-            let (px, py) = hill(-0.5236);
+            let c = draw_one(id, &[VALLEY, 0.0], Some(&[push]));
+            let (px, py) = hill(VALLEY);
             assert_eq!(at(&c, (px, py)), GROUND, "{id}: the hill");
-            assert_eq!(at(&c, car_centre(-0.5236)), BODY, "{id}: the car");
-            assert!((car_centre(-0.5236).0 - px).abs() < 0.5);
+            assert_eq!(at(&c, car_centre(VALLEY)), BODY, "{id}: the car");
+            assert!((car_centre(VALLEY).0 - px).abs() < 0.5);
             assert_eq!(
                 at(&c, (px, py + CLEARANCE + CAR_H + 4.0)),
                 BG,
                 "{id}: above the car"
             );
-            let (b, u, _) = car_frame(-0.5236);
+            let (b, u, _) = car_frame(VALLEY);
             assert_eq!(
                 at(&c, (b.0 + u.0 * CAR_W / 4.0, b.1 + u.1 * CAR_W / 4.0)),
                 JOINT
