@@ -406,16 +406,20 @@ fn full_rollout_queue_drops_instead_of_blocking() {
     let mut rsub = RolloutSubscriber::new(&learner).unwrap();
     let mut rpub = RolloutPublisher::new(&actor, layout).unwrap();
 
+    let queue = services::settings::ROLLOUT_BUFFER;
     let mut delivered = Vec::new();
-    for seq in 0..10 {
+    for seq in 0..queue as u64 + 2 {
         let mut loan = rpub.loan(0).unwrap();
         loan.header_mut().seq = seq;
         fill(&mut loan.sections_mut(), layout, 0, 0.0);
         delivered.push(loan.send().unwrap());
     }
-    assert_eq!(delivered, [1, 1, 1, 1, 1, 1, 1, 1, 0, 0]);
+    let mut expected = vec![1; queue];
+    expected.extend([0, 0]);
+    assert_eq!(delivered, expected);
 
-    // The queue holds the oldest 8, in order; at most ROLLOUT_MAX_BORROWED may be held at once.
+    // The queue holds the oldest ROLLOUT_BUFFER, in order; at most ROLLOUT_MAX_BORROWED may be
+    // held at once.
     let ctx = ValidationContext {
         layout,
         action: proxima_protocol::ActionShape::Discrete { num_actions: 2 },
@@ -444,7 +448,7 @@ fn full_rollout_queue_drops_instead_of_blocking() {
         assert!(matches!(r, Received::Valid(_)));
         rest += 1;
     }
-    assert_eq!(rest, 8 - limit);
+    assert_eq!(rest, queue - limit);
 
     // With a send timeout, a full queue costs about that long, then drops.
     drop(rpub);
