@@ -258,6 +258,10 @@ impl PpoConfig {
                 self.batch_size = 256;
                 self.ppo_steps = 10;
                 self.anneal_lr = false;
+                // Pendulum's returns vary by ~130 per episode and the run stops at the first
+                // evaluation that passes: a confirmation of 1000 further episodes keeps the
+                // kept policy's true mean at the threshold, not just its lucky estimate.
+                self.confirm_episodes = 1000;
                 self.discount_factor = 0.9;
                 self.gae_lambda = 0.95;
                 self.learning_rate = 1e-3;

@@ -60,11 +60,30 @@ fn forward_description(arch: &PolicyArch) -> String {
         crate::Activation::Relu => "relu",
         crate::Activation::Tanh => "tanh",
     };
-    if arch.shared_backbone {
-        format!("h = {act}(backbone.layer2({act}(backbone.layer1(obs)))); logits = actor_head(h); value = critic_head(h); each layer y = x @ weight.T + bias; dropout {} after each {act} while training only; action = argmax(logits) for greedy play", arch.dropout)
+    let head = if arch.action.is_discrete() {
+        "logits"
     } else {
-        format!("logits = actor.layer3({act}(actor.layer2({act}(actor.layer1(obs))))); value = critic.layer3({act}(critic.layer2({act}(critic.layer1(obs))))); each layer y = x @ weight.T + bias; dropout {} after each {act} while training only; action = argmax(logits) for greedy play", arch.dropout)
+        "mean"
+    };
+    let mut s = String::new();
+    if arch.normalize_observations {
+        s += "obs = clip((obs - obs_rms.mean) / sqrt(obs_rms.var + 1e-8), -10, 10) first (running statistics saved with the weights, not trained; obs_rms.count is how many observations they summarise); ";
     }
+    if arch.shared_backbone {
+        s += &format!("h = {act}(backbone.layer2({act}(backbone.layer1(obs)))); {head} = actor_head(h); value = critic_head(h); ");
+    } else {
+        s += &format!("{head} = actor.layer3({act}(actor.layer2({act}(actor.layer1(obs))))); value = critic.layer3({act}(critic.layer2({act}(critic.layer1(obs))))); ");
+    }
+    s += &format!(
+        "each layer y = x @ weight.T + bias; dropout {} after each {act} while training only; ",
+        arch.dropout
+    );
+    s += if arch.action.is_discrete() {
+        "action ~ Categorical(softmax(logits)); greedy play: argmax(logits)"
+    } else {
+        "action ~ Normal(mean, exp(log_std)) per component (log_std does not depend on obs), clipped to the action space's bounds before stepping; greedy play: clip(mean, low, high)"
+    };
+    s
 }
 
 /// Writes `policy.safetensors` and `policy.json` into `dir` (which must exist).
