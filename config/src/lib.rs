@@ -268,7 +268,7 @@ impl PpoConfig {
                 self.normalize_observations = true;
                 self.normalize_rewards = true;
                 self.log_std_init = 0.0;
-                self.max_env_steps = 500_000;
+                self.max_env_steps = 1_000_000;
             }
             _ => {}
         }
