@@ -112,11 +112,24 @@ class Judge:
     `eval_every`, it pauses the training clock, plays `episodes` fresh greedy episodes at
     once and records the outcome. Episode seeds start far above every training seed and
     differ between evaluations.
+
+    With `confirm` > 0 an evaluation that reaches the threshold is followed by `confirm`
+    further fresh episodes, and the run counts as solved only when they average the
+    threshold too (proxima's fast preset's rule: `confirm_episodes`); training goes on
+    otherwise. The first evaluation that reached the threshold is recorded either way
+    (`first_pass_*`).
     """
 
-    def __init__(self, gym, torch, seed, eval_every, episodes, threshold, system, env_id=ENV_ID):
+    def __init__(
+        self, gym, torch, seed, eval_every, episodes, threshold, system, env_id=ENV_ID, confirm=0
+    ):
         self.torch = torch
         self.env_id = env_id
+        self.confirm = confirm
+        self.confirms = 0
+        self.first_pass_steps = None
+        self.first_pass_seconds = None
+        self.confirm_mean = None
         self.eval_every = eval_every
         self.threshold = threshold
         self.system = system
@@ -158,6 +171,19 @@ class Judge:
         while self.next_at <= env_steps:
             self.next_at += self.eval_every
         log(f"{self.system}: {env_steps} steps, {train_seconds:.2f} s: greedy mean {mean:.1f}")
+        if mean >= self.threshold and self.first_pass_steps is None:
+            self.first_pass_steps = env_steps
+            self.first_pass_seconds = train_seconds
+        if mean >= self.threshold and self.confirm > 0:
+            t0 = time.perf_counter()
+            # Far from the evaluations' seeds (those use base + k * episodes, k < 5000).
+            first = self.seed_base + 500_000 + self.confirms * self.confirm
+            self.confirm_mean = self._play_seeds(greedy, range(first, first + self.confirm))
+            self.eval_seconds += time.perf_counter() - t0
+            self.confirms += 1
+            log(f"{self.system}: confirmation over {self.confirm} more: {self.confirm_mean:.1f}")
+            if self.confirm_mean < self.threshold:
+                mean = float("-inf")
         if mean >= self.threshold:
             log(f"{self.system}: solved; training used {self.clock.cpu_total:.2f} s of CPU time")
             self.solved = True
@@ -169,13 +195,25 @@ class Judge:
         return False
 
     def _play(self, greedy, k):
-        import numpy as np
-
         n = len(self.envs)
         first = self.seed_base + k * n
-        obs = np.stack([env.reset(seed=first + i)[0] for i, env in enumerate(self.envs)]).astype(
-            np.float32
-        )
+        return self._play_seeds(greedy, range(first, first + n))
+
+    def _play_seeds(self, greedy, seeds):
+        """Mean return of one greedy episode per seed, len(self.envs) at a time."""
+        seeds = list(seeds)
+        n = len(self.envs)
+        totals = []
+        for lo in range(0, len(seeds), n):
+            totals.extend(self._play_batch(greedy, seeds[lo : lo + n]))
+        return float(sum(totals) / len(totals))
+
+    def _play_batch(self, greedy, seeds):
+        import numpy as np
+
+        envs = self.envs[: len(seeds)]
+        n = len(envs)
+        obs = np.stack([env.reset(seed=s)[0] for s, env in zip(seeds, envs)]).astype(np.float32)
         totals = np.zeros(n)
         live = np.arange(n)
         with self.torch.no_grad():
@@ -193,7 +231,7 @@ class Judge:
                     if not (terminated or truncated):
                         still.append(j)
                 live = np.asarray(still, dtype=np.int64)
-        return float(totals.mean())
+        return totals.tolist()
 
     def result(self, env_steps_total):
         self.clock.stop()
@@ -211,6 +249,13 @@ class Judge:
             "env_id": self.env_id,
             "best_eval_mean": None if self.best_mean is None else round(self.best_mean, 3),
             "last_eval_mean": None if self.last_mean is None else round(self.last_mean, 3),
+            "confirm_episodes": self.confirm,
+            "confirmations": self.confirms,
+            "confirm_mean": None if self.confirm_mean is None else round(self.confirm_mean, 3),
+            "first_pass_steps": self.first_pass_steps,
+            "first_pass_seconds": (
+                None if self.first_pass_seconds is None else round(self.first_pass_seconds, 3)
+            ),
         }
 
 
@@ -577,6 +622,12 @@ def parse_args(argv):
     )
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument(
+        "--confirm-episodes",
+        type=int,
+        default=0,
+        help="further fresh episodes that must also average the threshold (default 0: none)",
+    )
+    p.add_argument(
         "--threshold",
         type=float,
         default=None,
@@ -591,6 +642,8 @@ def parse_args(argv):
         args.eval_every = EVAL_EVERY[args.env_id]
     if args.threshold is None:
         args.threshold = THRESHOLDS[args.env_id]
+    if args.confirm_episodes < 0:
+        p.error("--confirm-episodes must not be negative")
     if args.eval_every < 1 or args.eval_episodes < 1:
         p.error("--eval-every and --eval-episodes must be positive")
     if args.max_steps is None:
@@ -630,6 +683,7 @@ def main(argv):
             args.threshold,
             args.system,
             args.env_id,
+            args.confirm_episodes,
         )
         run = {"tutorial": run_tutorial, "sb3": run_sb3, "cleanrl": run_cleanrl}[args.system]
         total_steps = run(args, gym, np, torch, judge)

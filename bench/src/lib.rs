@@ -339,10 +339,11 @@ pub fn run(cli: Cli) -> Result<()> {
                     "suite: proxima = `launch --actors 2 --quiet --seed S --run-dir <tmp> --env-id X` (fast preset, \
                      its per-task settings and budget) for S = {}; seconds = the whole command, spawn to exit \
                      (start-up and evaluations included); steps = env_steps of the policy judged solved \
-                     (summary.json). Solved = greedy mean over 100 fresh episodes >= the task's threshold \
-                     (CartPole 475, Acrobot -100, MountainCar -110, MountainCarContinuous 90, Pendulum -200), \
-                     proxima also confirming over 300 more. Steps and seconds over the solved runs; rl-zoo \
-                     budget = hyperparams/ppo.yml's n_timesteps.",
+                     (summary.json). Solved, for both = proxima's rule for the task: greedy mean over 100 fresh \
+                     episodes >= the task's threshold (CartPole 475, Acrobot -100, MountainCar -110, \
+                     MountainCarContinuous 90, Pendulum -200), confirmed by the mean of the preset's \
+                     confirm_episodes further fresh ones (the 'solved rule' row). Steps and seconds over the \
+                     solved runs; rl-zoo budget = hyperparams/ppo.yml's n_timesteps.",
                     seeds(&opts.seeds)
                 );
                 if opts.peer_seeds.is_empty() {
@@ -355,7 +356,8 @@ pub fn run(cli: Cli) -> Result<()> {
                          only (Python's start-up and every evaluation excluded), checked with predict(deterministic=True) \
                          at the first rollout end past each multiple of 1,024 steps (CartPole, MountainCarContinuous) \
                          or 4,096 (the others); ratio = sb3's median training s (an unsolved run counts its whole \
-                         budget's training s, so the ratio is a lower bound, \"≥\") / proxima's median command s.",
+                         budget's training s, so the ratio is a lower bound, \"≥\") / proxima's median command s; \
+                         'first pass' = SB3's first evaluation at the threshold over 100 episodes, unconfirmed.",
                         seeds(&opts.peer_seeds),
                         opts.peer_envs.join(", "),
                     ));

@@ -49,6 +49,15 @@ pub struct PeerRun {
     /// Process CPU seconds over the timed training intervals.
     #[serde(default)]
     pub cpu_seconds: Option<f64>,
+    /// Further fresh episodes a passing evaluation had to be confirmed by (0: none); with
+    /// them, `solved`, `env_steps` and `train_seconds` are those of the confirmed pass.
+    #[serde(default)]
+    pub confirm_episodes: u32,
+    /// The first evaluation that reached the threshold, confirmed or not (None: none did).
+    #[serde(default)]
+    pub first_pass_steps: Option<u64>,
+    #[serde(default)]
+    pub first_pass_seconds: Option<f64>,
 }
 
 fn cartpole() -> String {
@@ -63,14 +72,15 @@ pub fn default_script() -> PathBuf {
         .join("peers")
 }
 
-/// One `scripts/peers --system SYSTEM --seed S [--env-id ENV] [--max-steps N]` run, its JSON
-/// line read back (progress goes to this process's stderr).
+/// One `scripts/peers --system SYSTEM --seed S [--env-id ENV] [--max-steps N] ARGS...` run,
+/// its JSON line read back (progress goes to this process's stderr).
 pub fn run_one(
     script: &Path,
     system: &str,
     env_id: Option<&str>,
     seed: u64,
     max_steps: Option<u64>,
+    args: &[String],
 ) -> Result<PeerRun> {
     let mut cmd = Command::new(script);
     cmd.args(["--system", system, "--seed", &seed.to_string()]);
@@ -80,6 +90,7 @@ pub fn run_one(
     if let Some(n) = max_steps {
         cmd.args(["--max-steps", &n.to_string()]);
     }
+    cmd.args(args);
     let what = format!(
         "{} --system {system} --seed {seed}{}",
         script.display(),
@@ -117,7 +128,14 @@ pub fn run(opts: &PeersOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Ve
     for system in &opts.systems {
         let mut runs = Vec::new();
         for seed in 1..=opts.seeds {
-            let r = run_one(&opts.script, system, None, u64::from(seed), opts.max_steps)?;
+            let r = run_one(
+                &opts.script,
+                system,
+                None,
+                u64::from(seed),
+                opts.max_steps,
+                &[],
+            )?;
             progress(&format!(
                 "peers: {system} seed {seed}: solved {} in {} steps, {:.2} s of training",
                 r.solved, r.env_steps, r.train_seconds
@@ -207,6 +225,9 @@ mod tests {
             last_eval_mean: None,
             eval_seconds: 0.0,
             cpu_seconds: None,
+            confirm_episodes: 0,
+            first_pass_steps: None,
+            first_pass_seconds: None,
         }
     }
 

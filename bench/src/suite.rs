@@ -12,9 +12,11 @@
 //! (`bench/peers/README.md`), training seconds only (Python's start-up and the evaluations
 //! left out), the budget the zoo's `n_timesteps`.
 //!
-//! Solved, for both: the greedy policy's mean return over 100 fresh episodes reaches the
-//! task's threshold (proxima also asks a confirmation over 300 more; SB3's check is the
-//! 100-episode mean alone). The ratio row divides SB3's median training seconds by proxima's
+//! Solved, for both, by proxima's rule for the task: the greedy policy's mean return over
+//! `eval_episodes` (100) fresh episodes reaches the task's threshold, and so does the mean of
+//! `confirm_episodes` further fresh ones (the fast preset's: 300, Pendulum 1000), read from
+//! the preset and handed to `scripts/peers`. SB3's first 100-episode pass (unconfirmed) is
+//! reported beside it. The ratio rows divide SB3's median training seconds by proxima's
 //! median command seconds; SB3 runs that did not solve within the zoo's budget enter that
 //! median with their whole training time, a lower bound of their time to threshold, and the
 //! ratio is then shown as "≥ x".
@@ -101,6 +103,10 @@ pub struct SuiteOptions {
 #[derive(Debug, Clone, Default)]
 pub struct TaskRuns {
     pub env_id: String,
+    /// proxima's solved rule for the task: greedy episodes per evaluation and confirmation
+    /// episodes (SB3 is judged by the same).
+    pub eval_episodes: u32,
+    pub confirm_episodes: u32,
     pub proxima: Vec<LaunchRun>,
     pub sb3: Vec<PeerRun>,
 }
@@ -129,10 +135,21 @@ pub fn run(opts: &SuiteOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Ve
     let _cleanup = RemoveOnDrop(opts.work_dir.clone());
     let mut all = Vec::new();
     for env_id in &opts.envs {
+        let preset = proxima_learner::PpoConfig::preset_for(proxima_learner::Preset::Fast, env_id);
         let mut task = TaskRuns {
             env_id: env_id.clone(),
+            eval_episodes: preset.eval_episodes,
+            confirm_episodes: proxima_learner::training::confirm_episodes(&preset) as u32,
             ..TaskRuns::default()
         };
+        let peer_args = vec![
+            "--eval-episodes".to_string(),
+            task.eval_episodes.to_string(),
+            "--confirm-episodes".to_string(),
+            task.confirm_episodes.to_string(),
+            "--threshold".to_string(),
+            preset.reward_threshold.to_string(),
+        ];
         let peer_seeds: &[u64] = if opts.peer_envs.contains(env_id) {
             &opts.peer_seeds
         } else {
@@ -159,13 +176,22 @@ pub fn run(opts: &SuiteOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Ve
                 task.proxima.push(r);
             }
             if let Some(&seed) = peer_seeds.get(k) {
-                let r =
-                    peers::run_one(&opts.script, "sb3", Some(env_id), seed, opts.peer_max_steps)?;
+                let r = peers::run_one(
+                    &opts.script,
+                    "sb3",
+                    Some(env_id),
+                    seed,
+                    opts.peer_max_steps,
+                    &peer_args,
+                )?;
                 progress(&format!(
-                    "suite: sb3 {env_id} seed {seed}: solved {} in {} steps, {:.2} s of training (best greedy mean {})",
+                    "suite: sb3 {env_id} seed {seed}: solved {} in {} steps, {:.2} s of training (first 100-episode pass: {}; best greedy mean {})",
                     r.solved,
                     r.env_steps,
                     r.train_seconds,
+                    r.first_pass_steps
+                        .map(|n| format!("{n} steps, {:.2} s", r.first_pass_seconds.unwrap_or(f64::NAN)))
+                        .unwrap_or_else(|| "none".into()),
                     r.best_eval_mean.map(fmt_num).unwrap_or_else(|| "-".into())
                 ));
                 task.sb3.push(r);
@@ -221,6 +247,20 @@ pub fn task_rows(t: &TaskRuns) -> Vec<Row> {
             ));
         }
     }
+    rows.push(
+        Row::value(
+            SECTION,
+            case,
+            "solved rule (both): greedy episodes",
+            "episodes",
+            f64::from(t.eval_episodes),
+        )
+        .with_text(if t.confirm_episodes > 0 {
+            format!("{} + {} confirming", t.eval_episodes, t.confirm_episodes)
+        } else {
+            t.eval_episodes.to_string()
+        }),
+    );
     if let Some(budget) = zoo_budget(case) {
         rows.push(Row::value(
             SECTION,
@@ -272,6 +312,41 @@ pub fn task_rows(t: &TaskRuns) -> Vec<Row> {
             unsolved.iter().map(|r| r.train_seconds).collect(),
         ));
     }
+    let passed: Vec<&PeerRun> = t
+        .sb3
+        .iter()
+        .filter(|r| r.first_pass_steps.is_some())
+        .collect();
+    if t.confirm_episodes > 0 {
+        rows.push(
+            Row::value(
+                SECTION,
+                case,
+                "sb3 first 100-episode pass (unconfirmed)",
+                "runs",
+                passed.len() as f64,
+            )
+            .with_text(format!("{}/{}", passed.len(), t.sb3.len())),
+        );
+        rows.push(Row::from_samples(
+            SECTION,
+            case,
+            "sb3 first pass: env steps",
+            "steps",
+            passed
+                .iter()
+                .filter_map(|r| r.first_pass_steps)
+                .map(|n| n as f64)
+                .collect(),
+        ));
+        rows.push(Row::from_samples(
+            SECTION,
+            case,
+            "sb3 first pass: training seconds",
+            "s",
+            passed.iter().filter_map(|r| r.first_pass_seconds).collect(),
+        ));
+    }
     rows.push(Row::from_samples(
         SECTION,
         case,
@@ -279,26 +354,59 @@ pub fn task_rows(t: &TaskRuns) -> Vec<Row> {
         "steps/s",
         t.sb3.iter().map(|r| r.steps_per_second).collect(),
     ));
-    if let Some(ratio) = ratio_row(t) {
-        rows.push(ratio);
+    rows.extend(ratio_row(t));
+    if t.confirm_episodes > 0 {
+        rows.extend(first_pass_ratio_row(t));
     }
     rows
 }
 
-/// SB3's median training seconds (unsolved runs: their whole training time, a lower bound)
-/// over proxima's median command seconds of the solved runs; None when either has nothing.
-pub fn ratio_row(t: &TaskRuns) -> Option<Row> {
-    let proxima: Vec<f64> = t
+fn proxima_median_seconds(t: &TaskRuns) -> Option<f64> {
+    let secs: Vec<f64> = t
         .proxima
         .iter()
         .filter(|r| r.solved)
         .map(|r| r.command_seconds)
         .collect();
-    if proxima.is_empty() || t.sb3.is_empty() {
+    (!secs.is_empty()).then(|| stats::median(&secs))
+}
+
+/// SB3's median training seconds to its first unconfirmed 100-episode pass (a run without
+/// one: its whole training time, a lower bound) over proxima's median command seconds.
+pub fn first_pass_ratio_row(t: &TaskRuns) -> Option<Row> {
+    let proxima = proxima_median_seconds(t)?;
+    if t.sb3.is_empty() {
+        return None;
+    }
+    let sb3: Vec<f64> = t
+        .sb3
+        .iter()
+        .map(|r| r.first_pass_seconds.unwrap_or(r.train_seconds))
+        .collect();
+    let ratio = stats::median(&sb3) / proxima;
+    let row = Row::value(
+        SECTION,
+        t.env_id.as_str(),
+        "sb3 first-pass training s / proxima launch s",
+        "ratio",
+        ratio,
+    );
+    Some(if t.sb3.iter().any(|r| r.first_pass_seconds.is_none()) {
+        row.with_text(format!("≥ {}", fmt_num(ratio)))
+    } else {
+        row
+    })
+}
+
+/// SB3's median training seconds (unsolved runs: their whole training time, a lower bound)
+/// over proxima's median command seconds of the solved runs; None when either has nothing.
+pub fn ratio_row(t: &TaskRuns) -> Option<Row> {
+    let proxima = proxima_median_seconds(t)?;
+    if t.sb3.is_empty() {
         return None;
     }
     let sb3: Vec<f64> = t.sb3.iter().map(|r| r.train_seconds).collect();
-    let ratio = stats::median(&sb3) / stats::median(&proxima);
+    let ratio = stats::median(&sb3) / proxima;
     let row = Row::value(
         SECTION,
         t.env_id.as_str(),
@@ -345,6 +453,9 @@ mod tests {
             last_eval_mean: None,
             eval_seconds: 1.0,
             cpu_seconds: None,
+            confirm_episodes: 300,
+            first_pass_steps: solved.then_some(50_000),
+            first_pass_seconds: solved.then_some(secs / 2.0),
         }
     }
 
@@ -367,6 +478,8 @@ mod tests {
     fn ratio_by_hand() {
         let t = TaskRuns {
             env_id: "Acrobot-v1".into(),
+            eval_episodes: 100,
+            confirm_episodes: 300,
             proxima: vec![
                 launch(1, true, 1.0, 50_000),
                 launch(2, false, 100.0, 1_000_000),
@@ -386,6 +499,14 @@ mod tests {
         assert_eq!(get("rl-zoo budget (n_timesteps)").median, 1e6);
         assert_eq!(get("sb3 solved").text.as_deref(), Some("3/3"));
         assert!(!rows.iter().any(|r| r.metric.starts_with("sb3 unsolved")));
+        assert_eq!(
+            get("solved rule (both): greedy episodes").text.as_deref(),
+            Some("100 + 300 confirming")
+        );
+        // First passes at half the seconds: 10 / 2 = 5.
+        let first = get("sb3 first-pass training s / proxima launch s");
+        assert!((first.median - 5.0).abs() < 1e-12 && first.text.is_none());
+        assert_eq!(get("sb3 first pass: env steps").median, 50_000.0);
     }
 
     /// An SB3 run unsolved within the budget enters the median with its whole training
@@ -394,6 +515,8 @@ mod tests {
     fn unsolved_peers_make_a_lower_bound() {
         let t = TaskRuns {
             env_id: "MountainCar-v0".into(),
+            eval_episodes: 100,
+            confirm_episodes: 300,
             proxima: vec![launch(1, true, 2.0, 200_000)],
             sb3: vec![sb3(1, true, 10.0), sb3(2, false, 40.0), sb3(3, false, 50.0)],
         };
@@ -406,6 +529,9 @@ mod tests {
             .find(|r| r.metric == "sb3 unsolved: best greedy mean")
             .unwrap();
         assert_eq!(best.samples, vec![-120.0, -120.0]);
+        // First pass: 5 (solved run), 40 and 50 (none: whole training) -> 40 / 2, a bound.
+        let first = first_pass_ratio_row(&t).unwrap();
+        assert_eq!(first.text.as_deref(), Some("≥ 20.0"));
         // No proxima run solved: no ratio.
         let none = TaskRuns {
             proxima: vec![launch(1, false, 9.0, 1)],
