@@ -640,7 +640,7 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         std::thread::sleep(Duration::from_millis(5));
     }
     if bridge.is_some() {
-        merge_hosts_into_summary(&run_dir, &hosts_file);
+        merge_hosts_into_summary(&run_dir, &hosts_file, args.quiet);
     }
     // Every process launch started has been reaped: nothing of the run may stay in shared
     // memory, unless a process launch did not start still takes part in it (it removes the
@@ -667,8 +667,9 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
 
 /// Adds the bridge's per-host counts (`hosts.json`, written as it ends) to `summary.json` as
 /// `hosts`: one entry per host with its actor ids, how many of its actors delivered rollouts,
-/// and how many rollouts it delivered. Best effort: a run without either file is left as it is.
-fn merge_hosts_into_summary(run_dir: &std::path::Path, hosts_file: &std::path::Path) {
+/// and how many rollouts it delivered; prints them in one line. Best effort: a run without
+/// either file is left as it is.
+fn merge_hosts_into_summary(run_dir: &std::path::Path, hosts_file: &std::path::Path, quiet: bool) {
     let summary_path = run_dir.join(proxima_config::files::SUMMARY_FILE);
     let (Ok(hosts), Ok(summary)) = (
         std::fs::read_to_string(hosts_file),
@@ -683,6 +684,22 @@ fn merge_hosts_into_summary(run_dir: &std::path::Path, hosts_file: &std::path::P
         return;
     };
     if let (Some(obj), Some(rows)) = (summary.as_object_mut(), hosts.get("hosts")) {
+        if let (Some(list), false) = (rows.as_array(), quiet) {
+            let line: Vec<String> = list
+                .iter()
+                .map(|h| {
+                    format!(
+                        "'{}' {}/{} actors (ids {}), {} rollouts",
+                        h["host"].as_str().unwrap_or("?"),
+                        h["actors_contributed"],
+                        h["actors"],
+                        h["actor_ids"].as_str().unwrap_or("?"),
+                        h["rollouts"]
+                    )
+                })
+                .collect();
+            println!("launch: contributions by host: {}", line.join("; "));
+        }
         obj.insert("hosts".into(), rows.clone());
         if let Ok(text) = serde_json::to_string_pretty(&summary) {
             let _ =

@@ -650,3 +650,32 @@ fn a_run_across_two_network_namespaces_solves_cartpole() {
     assert_clean(&run, Some("nsb"));
     drop(ns);
 }
+
+/// A host that joins a run already under way gets the newest weights (the learner's bridge
+/// resends them) and its actor contributes; the learner's host prints every host's share.
+#[test]
+fn a_host_joining_late_gets_the_newest_weights_and_contributes() {
+    let dir = TempDir::new("blate");
+    let run = unique_run("blate");
+    let port = free_port();
+    let mut learner = Some(spawn(long_run(
+        &mut learner_host(&run, &dir, port, 2, 1),
+        500,
+    )));
+    wait_for_rows(&dir, 40, Duration::from_secs(60), &mut learner);
+    let remote = spawn(&mut other_host(&run, "hostk", port, 1));
+    let l = wait_with_timeout(learner.unwrap(), RUN_TIMEOUT);
+    let r = wait_with_timeout(remote, RUN_TIMEOUT);
+    assert_eq!(l.code(), Some(3), "{}\n{}", l.stdout, l.stderr);
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.stdout, r.stderr);
+    let k = host_row(&hosts_of(&dir), "hostk").clone();
+    assert_eq!(k["actors_contributed"], 1, "{k}");
+    assert!(k["rollouts"].as_u64().unwrap() > 0, "{k}");
+    assert!(
+        l.stdout.contains("contributions by host:") && l.stdout.contains("'hostk' 1/1 actors"),
+        "{}",
+        l.stdout
+    );
+    assert_clean(&run, None);
+    assert_clean(&run, Some("hostk"));
+}
