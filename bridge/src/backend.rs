@@ -422,9 +422,10 @@ impl PubSubRelay {
         if !service.incoming(self.shared.side) {
             return Some(refusal::DIRECTION);
         }
-        if payload_bytes % self.element_size != 0
-            || payload_bytes + self.header_size > max_sample_bytes(service)
-        {
+        // `%`, not `is_multiple_of`: the workspace's rust-version is 1.85.
+        #[allow(clippy::manual_is_multiple_of)]
+        let partial = payload_bytes % self.element_size != 0;
+        if partial || payload_bytes + self.header_size > max_sample_bytes(service) {
             return Some(refusal::SIZE);
         }
         if service == RunService::Rollouts {

@@ -587,11 +587,12 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                     }
                     learner_restart_at = None;
                 }
-                bridge::BridgeEvent::Ended(code) if learner_alive && !gave_up => {
-                    // Ended on its own while the learner runs (it saw the stop): not an error.
-                    if code != bridge::bridge_exit::STOPPED {
-                        eprintln!("launch: the bridge ended with exit code {code}");
-                    }
+                // Ended on its own while the learner runs: after the learner's stop (exit 0)
+                // that is no error.
+                bridge::BridgeEvent::Ended(code)
+                    if learner_alive && !gave_up && code != bridge::bridge_exit::STOPPED =>
+                {
+                    eprintln!("launch: the bridge ended with exit code {code}");
                 }
                 _ => {}
             }
