@@ -226,6 +226,7 @@ impl Follower {
                 return Ok(Followed::NewLearner);
             }
             self.take_newest_weights(ports)?;
+            self.follow_refill(ports);
             let Some(version) = self.version else {
                 ports.weights_ready.wait(Duration::from_millis(20))?;
                 continue;
@@ -253,6 +254,17 @@ impl Follower {
                 .control
                 .stop_message()
                 .is_some_and(|m| m.learner_start_unix_ms == self.spec.learner_start_unix_ms))
+    }
+
+    /// A refill request for the version held lets this actor publish another
+    /// `segments_per_version` rollouts of it: the learner is short of rollouts (an actor or a
+    /// host vanished, a rollout was lost) and the actors that remain fill its batch. Read by
+    /// the [`Self::stop_requested`] just before.
+    fn follow_refill(&mut self, ports: &mut Ports) {
+        let short_of = ports.control.take_refill(self.spec.learner_start_unix_ms);
+        if short_of.is_some() && short_of == self.version {
+            self.published_with_version = 0;
+        }
     }
 
     /// Whether another learner incarnation published its spec.

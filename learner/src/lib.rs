@@ -32,6 +32,8 @@
 //!   its inline evaluation, checkpoints.
 //! - [`in_process`]: in-process training (collector and update in one process).
 //! - [`service`]: the learner process of a distributed run (over `proxima_protocol`).
+//! - [`refill`]: when the learner asks its actors for more rollouts (a batch that stopped
+//!   filling because an actor or a host is gone).
 //! - [`cli`]: the learner's command line (the `learner` binary is `cli::main`).
 
 pub mod advantage;
@@ -48,6 +50,7 @@ pub mod loss;
 pub mod network;
 pub mod optim;
 pub mod plots;
+pub mod refill;
 pub mod reward_scale;
 pub mod run_log;
 pub mod service;

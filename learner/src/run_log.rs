@@ -193,6 +193,10 @@ pub struct RunCounters {
     pub learner_restarts: u64,
     /// Gradient steps skipped because their loss or gradient was not finite.
     pub skipped_gradient_steps: u64,
+    /// Refill requests sent: times a batch stopped filling and the actors were asked for
+    /// more (see [`crate::refill`]). Absent from checkpoints written before it existed.
+    #[serde(default)]
+    pub refills: u64,
 }
 
 /// The latest evaluation and the update whose policy it judged.

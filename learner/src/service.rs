@@ -9,6 +9,7 @@ use crate::background_eval::{BackgroundEvaluator, EvalJob};
 use crate::batch::{Batch, BatchBuilder, Segment};
 use crate::behavior_check::RecentPolicies;
 use crate::checkpoint;
+use crate::refill::RefillClock;
 use crate::config::PpoConfig;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
@@ -108,6 +109,9 @@ struct Learner<'a> {
     last_republish: Instant,
     last_rollout: Instant,
     told_waiting: bool,
+    /// When to ask the actors for more rollouts of the current version (a short batch).
+    refill: RefillClock,
+    told_refill: bool,
     /// Asynchronous runs evaluate on a thread of their own; synchronous runs inline, so
     /// that where they stop does not depend on timing.
     background: Option<BackgroundEvaluator>,
@@ -216,6 +220,8 @@ impl<'a> Learner<'a> {
             last_republish: Instant::now(),
             last_rollout: Instant::now(),
             told_waiting: false,
+            refill: RefillClock::new(cfg.synchronous, Instant::now()),
+            told_refill: false,
             background,
             evals_started: 0,
             solved_snapshot: None,
@@ -234,6 +240,7 @@ impl<'a> Learner<'a> {
     /// validated, checked against the policy that acted, dropped when stale.
     fn gather_batch(&mut self) -> Result<Gathered> {
         let mut lag_sum = 0u64;
+        self.refill.start_gather(Instant::now());
         while self.builder.segments() < self.needed {
             if shutdown::requested() {
                 return Ok(Gathered::Stop(StopReason::Interrupted));
@@ -250,6 +257,7 @@ impl<'a> Learner<'a> {
                     break;
                 };
                 self.last_rollout = Instant::now();
+                self.refill.rollout_arrived(self.last_rollout);
                 self.told_waiting = false;
                 match received {
                     Received::Rejected(r) => self.reject(r),
@@ -261,7 +269,9 @@ impl<'a> Learner<'a> {
                 }
             }
             self.keep_actors_informed()?;
+            self.ask_for_more_when_short()?;
         }
+        self.refill.end_gather();
         let segments = self.builder.segments();
         let batch =
             self.builder
@@ -367,6 +377,28 @@ impl<'a> Learner<'a> {
                 self.opts.run, self.opts.run
             );
             self.told_waiting = true;
+        }
+        Ok(())
+    }
+
+    /// A batch that stopped filling (an actor or a host gone, a rollout lost) gets a refill
+    /// request: the actors that remain publish another share of the version they hold.
+    fn ask_for_more_when_short(&mut self) -> Result<()> {
+        if self.builder.segments() >= self.needed || !self.refill.refill_due(Instant::now()) {
+            return Ok(());
+        }
+        self.control.send_refill(self.version)?;
+        self.log.counters.refills += 1;
+        if !self.told_refill && !self.opts.quiet {
+            eprintln!(
+                "learner: batch short ({} of {} rollouts) and none came for {} ms: asked the \
+                 actors for more (an actor or host may be gone; training goes on with those \
+                 that remain)",
+                self.builder.segments(),
+                self.needed,
+                self.refill.wait().as_millis()
+            );
+            self.told_refill = true;
         }
         Ok(())
     }

@@ -40,6 +40,9 @@ pub struct Summary {
     pub learner_restarts: u64,
     /// Gradient steps skipped because their loss or gradient was not finite.
     pub skipped_gradient_steps: u64,
+    /// Times a batch stopped filling and the learner asked the actors for more rollouts
+    /// (an actor or host gone, a rollout lost); 0 in a healthy run.
+    pub refills: u64,
 }
 
 impl Summary {
@@ -67,6 +70,7 @@ impl Summary {
             stale_rollouts: log.counters.stale_rollouts,
             learner_restarts: log.counters.learner_restarts,
             skipped_gradient_steps: log.counters.skipped_gradient_steps,
+            refills: log.counters.refills,
         }
     }
 

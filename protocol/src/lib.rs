@@ -55,7 +55,9 @@ pub use services::{
 };
 pub use spec::{ActionShape, RunSpec};
 pub use validate::{validate_rollout, Rejection, RejectionCounts, ValidationContext, ValueBounds};
-pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAND_STOP};
+pub use wire::{
+    stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAND_REFILL, COMMAND_STOP,
+};
 
 /// Version of this wire protocol. Carried in every message; a process that receives another
 /// number refuses the message ([`ProtocolError::VersionMismatch`] or

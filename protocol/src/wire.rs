@@ -60,6 +60,13 @@ pub struct RolloutHeader {
 /// [`ControlMessage::command`]: stop the run; actors exit cleanly.
 pub const COMMAND_STOP: u32 = 1;
 
+/// [`ControlMessage::command`]: the learner's batch is short of rollouts of the weights
+/// version in [`ControlMessage::reason`]: an actor that holds that version and has published
+/// its `segments_per_version` rollouts of it may publish as many again. The learner sends
+/// it when no rollout has come for a while (a host or an actor vanished, a rollout was lost
+/// on the way), so the actors that remain fill the batch instead of the run hanging.
+pub const COMMAND_REFILL: u32 = 2;
+
 /// Values of [`ControlMessage::reason`]. Informational: every reason means "stop".
 pub mod stop_reason {
     /// No reason given.
@@ -93,12 +100,13 @@ pub mod stop_reason {
 pub struct ControlMessage {
     /// [`crate::PROTOCOL_VERSION`] of the sender.
     pub protocol_version: u32,
-    /// [`COMMAND_STOP`]; other values are ignored by receivers of this version.
+    /// [`COMMAND_STOP`] or [`COMMAND_REFILL`]; other values are ignored by receivers.
     pub command: u32,
     /// The sending learner's start time; 0 when sent by the launcher or a tool, meaning "stop,
     /// whichever learner incarnation you follow".
     pub learner_start_unix_ms: u64,
-    /// One of [`stop_reason`].
+    /// [`COMMAND_STOP`]: one of [`stop_reason`]. [`COMMAND_REFILL`]: the weights version
+    /// that is short of rollouts (a run's versions count its updates, far below 2^32).
     pub reason: u32,
     /// Always 0 (explicit padding).
     pub _reserved: u32,

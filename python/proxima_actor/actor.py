@@ -227,6 +227,13 @@ class Follower:
         msg = ports.control.poll()
         return msg is not None and msg.learner_start_unix_ms in (0, self.spec.learner_start_unix_ms)
 
+    def follow_refill(self, ports: Ports) -> None:
+        """A refill request for the version held: the learner's batch is short (an actor or
+        host gone, a rollout lost), so this actor publishes another share of it."""
+        short_of = ports.control.take_refill(self.spec.learner_start_unix_ms)
+        if short_of is not None and short_of == self.version:
+            self.published_with_version = 0
+
     def learner_replaced(self, ports: Ports) -> bool:
         newer = ports.spec_sub.latest()
         return newer is not None and newer.learner_start_unix_ms != self.spec.learner_start_unix_ms
@@ -277,6 +284,7 @@ class Follower:
             if self.learner_replaced(ports):
                 return "new_learner"
             self.take_newest_weights(ports)
+            self.follow_refill(ports)
             waiting_since = self.last_weights
             if self.version is None or self.published_with_version >= self.spec.segments_per_version:
                 # No weights yet, or enough rollouts of this version: wait for newer ones.

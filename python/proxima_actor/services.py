@@ -18,6 +18,7 @@ import iceoryx2 as iox
 
 from . import spec as spec_mod
 from .wire import (
+    COMMAND_REFILL,
     COMMAND_STOP,
     PROTOCOL_VERSION,
     ControlMessage,
@@ -277,6 +278,7 @@ class ControlSubscriber:
         self.service = open_control_service(node, run)
         self.subscriber = self.service.subscriber_builder().buffer_size(1).create()
         self.stop: Optional[ControlMessage] = None
+        self.refill: Optional[ControlMessage] = None
 
     def poll(self) -> Optional[ControlMessage]:
         """The newest stop message received so far (None while none came)."""
@@ -295,7 +297,17 @@ class ControlSubscriber:
                 )
             if msg.command == COMMAND_STOP:
                 self.stop = msg
+            elif msg.command == COMMAND_REFILL:
+                self.refill = msg
         return self.stop
+
+    def take_refill(self, learner_start_unix_ms: int) -> Optional[int]:
+        """The weights version of the newest refill request of that learner incarnation
+        received by the last ``poll``, taken once (see ``ControlSubscriber::take_refill``)."""
+        msg, self.refill = self.refill, None
+        if msg is None or msg.learner_start_unix_ms != learner_start_unix_ms:
+            return None
+        return msg.reason
 
     def close(self) -> None:
         self.subscriber.delete()

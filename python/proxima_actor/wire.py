@@ -23,6 +23,9 @@ MAX_ACTORS = 64
 
 #: ``ControlMessage.command``: stop the run.
 COMMAND_STOP = 1
+#: ``ControlMessage.command``: the learner's batch is short of rollouts of the weights
+#: version in ``reason``; an actor holding it that published its share may publish another.
+COMMAND_REFILL = 2
 
 #: ``proxima_protocol::stop_reason``.
 STOP_REASONS = {

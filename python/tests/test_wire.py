@@ -20,6 +20,7 @@ def test_constants(rust):
     assert wire.PROTOCOL_VERSION == rust["protocol_version"]
     assert wire.MAX_ACTORS == rust["max_actors"] == Settings.MAX_ACTORS
     assert wire.COMMAND_STOP == rust["command_stop"]
+    assert wire.COMMAND_REFILL == rust["command_refill"]
     assert {str(k): v for k, v in wire.STOP_REASONS.items()} == rust["stop_reasons"]
     assert wire.MAX_ROLLOUT_FLOATS == rust["max_rollout_floats"]
     for name, value in rust["spec_limits"].items():

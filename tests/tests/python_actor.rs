@@ -268,6 +268,7 @@ fn wire_description() -> Value {
         "protocol_version": PROTOCOL_VERSION,
         "max_actors": proxima_protocol::MAX_ACTORS,
         "command_stop": proxima_protocol::COMMAND_STOP,
+        "command_refill": proxima_protocol::COMMAND_REFILL,
         "stop_reasons": stop_reasons,
         "max_rollout_floats": proxima_protocol::layout::MAX_ROLLOUT_FLOATS,
         "structs": structs,
@@ -723,6 +724,57 @@ fn python_actor_gives_up_without_a_learner() {
     );
     assert!(start.elapsed() < Duration::from_secs(30));
     assert_no_leftovers(&run_name);
+}
+
+/// A synchronous by-hand run with two Python actors, one SIGKILLed after the first update:
+/// the Python actor that remains follows the learner's refill requests (the control
+/// message the Rust actor follows too), so the batch fills and the run solves.
+#[test]
+fn python_actor_fills_the_batch_of_a_vanished_one() {
+    let dir = TempDir::new("pyrefill");
+    let run = unique_run("pyrefill");
+    let learner = spawn(
+        Command::new(bin("learner"))
+            .args(["--run", &run, "--actors", "2", "--seed", "6", "--quiet"])
+            .args(["--synchronous", "true", "--max-seconds", "200"])
+            .arg("--run-dir")
+            .arg(dir.path()),
+    );
+    let actor = |id: &str| {
+        spawn(
+            Command::new(python())
+                .args(["-m", "proxima_actor", "--run", &run, "--actor-id", id])
+                .args(["--learner-timeout", "120", "--quiet"])
+                .current_dir(workspace_root()),
+        )
+    };
+    let (a0, mut a1) = (actor("0"), actor("1"));
+    let metrics = dir.path().join("metrics.csv");
+    let rows = || {
+        std::fs::read_to_string(&metrics)
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    wait_until("the first update's row", TRAIN_TIMEOUT, || rows() >= 1);
+    kill(a1.id(), libc::SIGKILL);
+    let _ = a1.wait();
+    let updates_at_kill = rows() as u64;
+    let learner_out = wait_with_timeout(learner, TRAIN_TIMEOUT);
+    let actor_out = wait_with_timeout(a0, Duration::from_secs(30));
+    assert_eq!(
+        learner_out.code(),
+        Some(0),
+        "learner:\n{}\n{}\nPython actor 0:\n{}",
+        learner_out.stdout,
+        learner_out.stderr,
+        actor_out.stderr
+    );
+    assert_eq!(actor_out.code(), Some(0), "{}", actor_out.stderr);
+    let s = summary(dir.path());
+    assert_eq!(s["solved"], true, "{s}");
+    assert!(s["updates_run"].as_u64().unwrap() > updates_at_kill, "{s}");
+    assert!(s["refills"].as_u64().unwrap() >= 1, "{s}");
+    assert_no_leftovers(&run);
 }
 
 /// The learner is SIGKILLed once it has written a checkpoint and a new one resumes the run:

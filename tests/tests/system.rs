@@ -183,6 +183,63 @@ fn by_hand(learner_first: bool) {
     assert_no_leftovers(&run);
 }
 
+/// A synchronous run by hand (no launch to restart anyone) whose actor 1 is SIGKILLed after
+/// the first update: actor 0 has published its share of the version and waits, the learner
+/// waits for the rest of the batch. The learner must notice the batch stopped filling, ask
+/// the actor that remains for more (a refill) and train on to solved, saying so, instead of
+/// hanging until its --max-seconds.
+#[test]
+fn a_run_whose_actor_vanished_trains_on_with_the_actor_that_remains() {
+    let dir = TempDir::new("vanish");
+    let run = unique_run("vanish");
+    let l = spawn(
+        Command::new(bin("learner"))
+            .args(["--run", &run, "--actors", "2", "--seed", "5"])
+            .args(["--synchronous", "true", "--max-seconds", "90"])
+            .arg("--run-dir")
+            .arg(dir.path()),
+    );
+    let actor = |id: &str| {
+        spawn(Command::new(bin("actor")).args([
+            "--run",
+            &run,
+            "--actor-id",
+            id,
+            "--learner-timeout",
+            "30",
+            "--quiet",
+        ]))
+    };
+    let (a0, mut a1) = (actor("0"), actor("1"));
+    let metrics = dir.path().join("metrics.csv");
+    let rows = || {
+        std::fs::read_to_string(&metrics)
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    wait_until("the first update's row", RUN_TIMEOUT, || rows() >= 1);
+    kill(a1.id(), libc::SIGKILL);
+    let _ = a1.wait();
+    let updates_at_kill = rows() as u64;
+    let lo = wait_with_timeout(l, RUN_TIMEOUT);
+    let ao = wait_with_timeout(a0, RUN_TIMEOUT);
+    assert_eq!(lo.code(), Some(0), "learner:\n{}\n{}", lo.stdout, lo.stderr);
+    assert_eq!(ao.code(), Some(0), "actor 0:\n{}\n{}", ao.stdout, ao.stderr);
+    let s = summary(dir.path());
+    assert_eq!(s["solved"], true, "{s}");
+    assert!(
+        s["updates_run"].as_u64().unwrap() > updates_at_kill,
+        "no update after the kill: {s}"
+    );
+    assert!(s["refills"].as_u64().unwrap() >= 1, "{s}");
+    assert!(
+        lo.stderr.contains("batch short") && lo.stderr.contains("asked the actors for more"),
+        "{}",
+        lo.stderr
+    );
+    assert_no_leftovers(&run);
+}
+
 /// An actor whose id is outside the learner's --actors is refused with a message naming
 /// the problem and exit code 2, and the run still solves with the right actor.
 #[test]

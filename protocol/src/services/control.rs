@@ -1,5 +1,5 @@
 //! Control messages: [`ControlPublisher`] (learner, launch) and [`ControlSubscriber`]
-//! (actors).
+//! (actors): stop requests, and the learner's refill requests when its batch is short.
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -11,11 +11,12 @@ use super::{
     names, open_control_service, open_weights_ready_service, port_err, ControlService, EventService,
 };
 use crate::error::ProtocolError;
-use crate::wire::{ControlMessage, COMMAND_STOP};
+use crate::wire::{ControlMessage, COMMAND_REFILL, COMMAND_STOP};
 use crate::{Node, PROTOCOL_VERSION};
 
-/// Sends stop requests. The service keeps the last message as history, so an actor that
-/// starts after the stop still sees it (after [`Self::republish`] or the next send).
+/// Sends stop and refill requests. The service keeps the last message as history, so an
+/// actor that starts after the stop still sees it (after [`Self::republish`] or the next
+/// send).
 pub struct ControlPublisher {
     run: String,
     learner_start_unix_ms: u64,
@@ -59,9 +60,20 @@ impl ControlPublisher {
     /// weights_ready so actors blocked waiting for weights wake up and see it. Returns the
     /// subscribers reached now.
     pub fn send_stop(&mut self, reason: u32) -> Result<usize, ProtocolError> {
+        self.send(COMMAND_STOP, reason)
+    }
+
+    /// Asks the actors that hold weights `version` and have published their rollouts of it
+    /// for as many again (see [`COMMAND_REFILL`]), then notifies weights_ready so waiting
+    /// actors wake up and see it. Returns the subscribers reached.
+    pub fn send_refill(&mut self, version: u64) -> Result<usize, ProtocolError> {
+        self.send(COMMAND_REFILL, u32::try_from(version).unwrap_or(u32::MAX))
+    }
+
+    fn send(&mut self, command: u32, reason: u32) -> Result<usize, ProtocolError> {
         let msg = ControlMessage {
             protocol_version: PROTOCOL_VERSION,
-            command: COMMAND_STOP,
+            command,
             learner_start_unix_ms: self.learner_start_unix_ms,
             reason,
             _reserved: 0,
@@ -136,6 +148,7 @@ pub struct ControlSubscriber {
     subscriber: Subscriber<ipc::Service, ControlMessage, ()>,
     _service: ControlService,
     stop: Option<ControlMessage>,
+    refill: Option<ControlMessage>,
 }
 
 impl ControlSubscriber {
@@ -152,12 +165,13 @@ impl ControlSubscriber {
             subscriber,
             _service: service,
             stop: None,
+            refill: None,
         })
     }
 
     /// `true` once a stop request has been received (sticky: stays `true`). Messages of
-    /// another protocol version give [`ProtocolError::VersionMismatch`]; unknown commands are
-    /// ignored.
+    /// another protocol version give [`ProtocolError::VersionMismatch`]; refill requests are
+    /// kept for [`Self::take_refill`]; unknown commands are ignored.
     pub fn stop_requested(&mut self) -> Result<bool, ProtocolError> {
         loop {
             match self.subscriber.receive() {
@@ -169,8 +183,10 @@ impl ControlSubscriber {
                             theirs: msg.protocol_version,
                         });
                     }
-                    if msg.command == COMMAND_STOP {
-                        self.stop = Some(msg);
+                    match msg.command {
+                        COMMAND_STOP => self.stop = Some(msg),
+                        COMMAND_REFILL => self.refill = Some(msg),
+                        _ => {}
                     }
                 }
                 Ok(None) => break,
@@ -191,5 +207,15 @@ impl ControlSubscriber {
     /// learner incarnation.
     pub fn stop_message(&self) -> Option<ControlMessage> {
         self.stop
+    }
+
+    /// The newest refill request of the learner incarnation `learner_start_unix_ms` received
+    /// by the last [`Self::stop_requested`], as the weights version it is short of; taken
+    /// once.
+    pub fn take_refill(&mut self, learner_start_unix_ms: u64) -> Option<u64> {
+        self.refill
+            .take()
+            .filter(|m| m.learner_start_unix_ms == learner_start_unix_ms)
+            .map(|m| u64::from(m.reason))
     }
 }
