@@ -296,10 +296,8 @@ fn kill_tree(pid: u32) {
 }
 
 /// Every process of the other host SIGKILLed at once: the learner's host says that host
-/// left and trains on with its own actors to the end of its budget. (Its own actors must be
-/// able to fill a batch alone: each actor publishes `segments_per_version` rollouts per
-/// policy version, a share fixed by the learner's `--actors` at its start; here 2 local
-/// actors of 3 give the fast preset's 2 rollouts per batch.)
+/// left and trains on with its own actors to the end of its budget. (Here its own actors can
+/// fill a batch alone; the next test is the case where they cannot.)
 #[test]
 fn a_vanished_host_leaves_the_learner_training_with_the_others() {
     let dir = TempDir::new("bgone");
@@ -330,6 +328,39 @@ fn a_vanished_host_leaves_the_learner_training_with_the_others() {
     assert_eq!(summary(dir.path())["updates"], 300);
     assert_clean(&run, None);
     remove_in(&run, Some("hoste"));
+}
+
+/// A synchronous run whose local actor cannot fill a batch alone (each actor publishes one
+/// rollout per version, the batch needs two): the other host is SIGKILLed, and the learner,
+/// after a quiet spell, asks the local actor for another rollout of each version (refills),
+/// says so, and trains to the end of its budget. Before refills this run hung until its
+/// stall deadline.
+#[test]
+fn a_vanished_host_whose_share_the_others_cannot_fill_is_made_up_by_refills() {
+    let dir = TempDir::new("brefill");
+    let run = unique_run("brefill");
+    let port = free_port();
+    let mut cmd = learner_host(&run, &dir, port, 1, 1);
+    long_run(&mut cmd, 20).args(["--synchronous", "true"]);
+    let mut learner = Some(spawn(&mut cmd));
+    let remote = spawn(&mut other_host(&run, "hostg", port, 1));
+    wait_for_rows(&dir, 5, Duration::from_secs(60), &mut learner);
+    kill_tree(remote.id());
+    let _ = wait_with_timeout(remote, Duration::from_secs(10));
+    let l = wait_with_timeout(learner.unwrap(), RUN_TIMEOUT);
+    assert_eq!(
+        l.code(),
+        Some(3),
+        "learner's host:\n{}\n{}",
+        l.stdout,
+        l.stderr
+    );
+    assert!(l.stderr.contains("asked the actors for more"), "{}", l.stderr);
+    let s = summary(dir.path());
+    assert_eq!(s["updates"], 20, "{s}");
+    assert!(s["refills"].as_u64().unwrap() >= 1, "{s}");
+    assert_clean(&run, None);
+    remove_in(&run, Some("hostg"));
 }
 
 /// With no actor of its own, a learner whose only other host vanished stops on the stall
