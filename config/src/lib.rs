@@ -7,12 +7,17 @@
 //! - the option enums ([`AdvantageKind`], [`ValueLossKind`], [`Reduction`], [`AdvantageNorm`],
 //!   [`SolvedCriterion`], [`Preset`]) and [`DeviceSpec`].
 //! - [`files`]: the names of the files of a run directory.
+//! - [`python_env`]: [`EnvDescription`], an environment only Python has, as
+//!   `python -m proxima_actor.describe` describes it.
 //!
 //!
 //! The list of fields is written once, in [`define_config!`]: each field's one-line doc is
 //! both its documentation and its `--help` text; the macro also generates
 //! [`PpoOverrides`] (every field optional) for command-line flags and TOML files, which are
 //! laid over a preset in that order: preset, then file, then flags.
+
+pub mod python_env;
+pub use python_env::EnvDescription;
 
 use proxima_policy::{ActionDistribution, Activation, InitScheme, PolicyArch};
 use serde::{Deserialize, Serialize};
@@ -417,6 +422,12 @@ impl PpoConfig {
 
     /// Checks every value up front; the message names the field, the value and what is allowed.
     pub fn validate(&self) -> Result<(), String> {
+        self.validate_for(None)
+    }
+
+    /// [`Self::validate`] for a run on `python_env` when given (an environment only Python
+    /// has: its id need not be one `proxima_envs` knows, and only actors can step it).
+    pub fn validate_for(&self, python_env: Option<&EnvDescription>) -> Result<(), String> {
         fn check(ok: bool, msg: impl FnOnce() -> String) -> Result<(), String> {
             if ok {
                 Ok(())
@@ -424,13 +435,31 @@ impl PpoConfig {
                 Err(msg())
             }
         }
-        check(proxima_envs::is_known(&self.env_id), || {
-            format!(
-                "env_id '{}' is not known; available: {}",
-                self.env_id,
-                proxima_envs::known_envs().join(", ")
-            )
-        })?;
+        if let Some(d) = python_env {
+            check(d.env_id == self.env_id, || {
+                format!(
+                    "env_id '{}' is not the described environment '{}'",
+                    self.env_id, d.env_id
+                )
+            })?;
+            check(self.advantage != AdvantageKind::EpisodeReturns, || {
+                format!(
+                    "{} is a Python environment, stepped only by Python actors; advantage \
+                     episode_returns trains inside the learner (use gae, the fast preset's)",
+                    self.env_id
+                )
+            })?;
+        }
+        check(
+            python_env.is_some() || proxima_envs::is_known(&self.env_id),
+            || {
+                format!(
+                    "env_id '{}' is not known; available: {}",
+                    self.env_id,
+                    proxima_envs::known_envs().join(", ")
+                )
+            },
+        )?;
         check(parse_device(&self.device).is_ok(), || {
             format!("device '{}' is not cpu, cuda or cuda:N", self.device)
         })?;
@@ -572,20 +601,49 @@ pub fn effective_config(
     file: Option<&std::path::Path>,
     flags: &PpoOverrides,
 ) -> Result<PpoConfig, String> {
-    let from_file = match file {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read config file {}: {e}", path.display()))?;
-            Some(PpoConfig::overrides_from_toml(&text).map_err(|e| {
-                format!(
-                    "config file {}: {}",
-                    path.display(),
-                    e.trim().replace('\n', " ")
-                )
-            })?)
-        }
-        None => None,
-    };
+    effective_config_for(preset, file, flags, None)
+}
+
+/// The overrides of a TOML file.
+fn read_overrides(file: Option<&std::path::Path>) -> Result<Option<PpoOverrides>, String> {
+    let Some(path) = file else { return Ok(None) };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read config file {}: {e}", path.display()))?;
+    PpoConfig::overrides_from_toml(&text)
+        .map(Some)
+        .map_err(|e| {
+            format!(
+                "config file {}: {}",
+                path.display(),
+                e.trim().replace('\n', " ")
+            )
+        })
+}
+
+/// The environment a run asks for: the flags', else the file's, else the preset's.
+pub fn requested_env_id(
+    preset: Preset,
+    file: Option<&std::path::Path>,
+    flags: &PpoOverrides,
+) -> Result<String, String> {
+    let from_file = read_overrides(file)?;
+    Ok(flags
+        .env_id
+        .clone()
+        .or_else(|| from_file.and_then(|o| o.env_id))
+        .unwrap_or_else(|| PpoConfig::preset(preset).env_id))
+}
+
+/// [`effective_config`] for a run on `python_env` when given (an environment only Python
+/// has): its threshold is the description's unless the file or the flags set one, and one
+/// must be set when the environment declares none.
+pub fn effective_config_for(
+    preset: Preset,
+    file: Option<&std::path::Path>,
+    flags: &PpoOverrides,
+    python_env: Option<&EnvDescription>,
+) -> Result<PpoConfig, String> {
+    let from_file = read_overrides(file)?;
     // The environment picks the preset's settings; the file and the flags go over them.
     let env_id = flags
         .env_id
@@ -593,11 +651,28 @@ pub fn effective_config(
         .or_else(|| from_file.as_ref().and_then(|o| o.env_id.clone()))
         .unwrap_or_else(|| PpoConfig::preset(preset).env_id);
     let mut cfg = PpoConfig::preset_for(preset, &env_id);
+    if let Some(d) = python_env {
+        let set_elsewhere = flags.reward_threshold.is_some()
+            || from_file
+                .as_ref()
+                .is_some_and(|o| o.reward_threshold.is_some());
+        match d.reward_threshold {
+            Some(t) => cfg.reward_threshold = t,
+            None if !set_elsewhere => {
+                return Err(format!(
+                    "{} declares no reward_threshold; say when it is solved with \
+                     --reward-threshold R",
+                    d.env_id
+                ))
+            }
+            None => {}
+        }
+    }
     if let Some(o) = &from_file {
         cfg.apply(o);
     }
     cfg.apply(flags);
-    cfg.validate()
+    cfg.validate_for(python_env)
         .map_err(|e| format!("invalid configuration: {e}"))?;
     Ok(cfg)
 }

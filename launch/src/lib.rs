@@ -13,6 +13,8 @@
 //! - `supervise` (private): one child process, its restarts and its signals.
 //! - `bridge` (private): the bridge process of a run across hosts, supervised.
 //! - `join` (private): `launch --join`, this host's actors of another host's run.
+//! - `python_env` (private): a run on an environment only Python has: its description,
+//!   Python actors and the evaluator process.
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
@@ -25,6 +27,7 @@ use std::time::{Duration, Instant};
 
 mod bridge;
 mod join;
+mod python_env;
 
 /// Exit codes shared by launch and learner.
 pub mod exit_code {
@@ -81,6 +84,16 @@ pub struct LaunchArgs {
     /// Python actor that steps Gymnasium's own environments (made by scripts/python-actor-env)
     #[arg(long, value_name = "PROGRAM")]
     pub actor_program: Option<PathBuf>,
+    /// The Python that steps an environment proxima does not have itself (an --env-id such as
+    /// InvertedPendulum-v5, a registered id, `module:Id`, or the entry point `module:Class`
+    /// of your own gymnasium.Env): launch then describes it with this Python, starts Python
+    /// actors (`PYTHON -m proxima_actor`) and a Python evaluator for the learner's greedy
+    /// evaluations. It needs proxima_actor installed (scripts/python-actor-env makes the default)
+    #[arg(long, value_name = "PYTHON", default_value = python_env::DEFAULT_PYTHON)]
+    pub python: PathBuf,
+    /// With a Python environment: a time limit for one that has none (greedy evaluations must end)
+    #[arg(long, value_name = "N")]
+    pub max_episode_steps: Option<u32>,
     /// Print only the final lines
     #[arg(long)]
     pub quiet: bool,
@@ -142,16 +155,15 @@ pub fn fresh_run_name() -> String {
 #[derive(Clone, Debug)]
 pub struct RoleBinary {
     pub program: PathBuf,
-    pub first_arg: Option<String>,
+    /// Arguments before the role's flags (the role's name, or `-m proxima_actor`).
+    pub first_args: Vec<String>,
 }
 
 impl RoleBinary {
     /// A command that starts the role; its arguments follow.
     pub fn command(&self) -> Command {
         let mut c = Command::new(&self.program);
-        if let Some(a) = &self.first_arg {
-            c.arg(a);
-        }
+        c.args(&self.first_args);
         c
     }
 }
@@ -171,12 +183,12 @@ fn role_binary(name: &str) -> Result<RoleBinary> {
     if let Some(program) = MULTI_CALL.get() {
         return Ok(RoleBinary {
             program: program.clone(),
-            first_arg: Some(name.to_string()),
+            first_args: vec![name.to_string()],
         });
     }
     Ok(RoleBinary {
         program: sibling_binary(name)?,
-        first_arg: None,
+        first_args: Vec::new(),
     })
 }
 
@@ -192,7 +204,7 @@ fn actor_binary(args: &LaunchArgs) -> Result<RoleBinary> {
             }
             Ok(RoleBinary {
                 program: program.clone(),
-                first_arg: None,
+                first_args: Vec::new(),
             })
         }
         None => role_binary("actor"),
@@ -242,9 +254,45 @@ fn describe(status: ExitStatus) -> String {
 
 struct ActorSlot {
     id: u32,
+    /// The evaluator process of a Python environment (not an actor).
+    evaluator: bool,
     child: Option<Child>,
+    /// The child's stderr, passed on, its last line kept for launch's message.
+    stderr: python_env::LastLine,
     restarts: u32,
     restart_at: Option<Instant>,
+}
+
+impl ActorSlot {
+    fn name(&self) -> String {
+        if self.evaluator {
+            "the evaluator".into()
+        } else {
+            format!("actor {}", self.id)
+        }
+    }
+
+    /// How it ended: the status, and the last line it wrote to stderr when there is one.
+    fn ending(&self, status: ExitStatus) -> String {
+        let last = self.stderr.last(Duration::from_millis(500));
+        if last.is_empty() || status.success() {
+            describe(status)
+        } else {
+            format!("{}: {last}", describe(status))
+        }
+    }
+}
+
+/// Starts `cmd` with its stderr passed on through launch, its last line kept.
+fn spawn_followed(mut cmd: Command) -> Result<(Child, python_env::LastLine)> {
+    cmd.stderr(std::process::Stdio::piped());
+    let mut child = spawn(cmd)?;
+    let last = child
+        .stderr
+        .take()
+        .map(python_env::LastLine::follow)
+        .unwrap_or_default();
+    Ok((child, last))
 }
 
 /// Runs `launch` with `args`; returns the exit code.
@@ -273,7 +321,36 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         .as_ref()
         .map(|d| d.join(proxima_config::files::CONFIG_FILE));
     let file = resume_config.as_deref().or(args.config.as_deref());
-    let cfg = match proxima_config::effective_config(args.preset, file, &args.hyperparameters) {
+    // An environment proxima does not have is Python's: described by Python, stepped by
+    // Python actors, evaluated by the Python evaluator.
+    let env_id = match proxima_config::requested_env_id(args.preset, file, &args.hyperparameters) {
+        Ok(id) => id,
+        Err(e) => {
+            eprintln!("launch: error: {e}");
+            return Ok(exit_code::USAGE);
+        }
+    };
+    let python_env = if proxima_envs::is_known(&env_id) {
+        None
+    } else {
+        let described = python_env::python_for(Some(&args.python), &env_id).and_then(|python| {
+            python_env::describe_env(&python, &env_id, args.max_episode_steps)
+                .map(|(d, text)| (python, d, text))
+        });
+        match described {
+            Ok(p) => Some(p),
+            Err(e) => {
+                eprintln!("launch: error: {e}");
+                return Ok(exit_code::USAGE);
+            }
+        }
+    };
+    let cfg = match proxima_config::effective_config_for(
+        args.preset,
+        file,
+        &args.hyperparameters,
+        python_env.as_ref().map(|(_, d, _)| d),
+    ) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("launch: error: {e:#}");
@@ -322,7 +399,13 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         return Ok(exit_code::USAGE);
     }
     let learner_bin = role_binary("learner")?;
-    let actor_bin = actor_binary(&args)?;
+    let actor_bin = match (&python_env, &args.actor_program) {
+        (Some((python, _, _)), None) => RoleBinary {
+            program: python.clone(),
+            first_args: vec!["-m".into(), "proxima_actor".into()],
+        },
+        _ => actor_binary(&args)?,
+    };
     let bridge_bin = if listening {
         Some(sibling_binary("bridge")?)
     } else {
@@ -359,6 +442,14 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     let config_path = run_dir.join(proxima_config::files::CONFIG_FILE);
     proxima_policy::checkpoint::atomic_write(&config_path, cfg.to_toml().as_bytes())
         .with_context(|| format!("cannot write {}", config_path.display()))?;
+    let env_description = run_dir.join("env.json");
+    if let Some((_, _, text)) = &python_env {
+        proxima_policy::checkpoint::atomic_write(
+            &env_description,
+            (text.clone() + "\n").as_bytes(),
+        )
+        .with_context(|| format!("cannot write {}", env_description.display()))?;
+    }
     let in_process = cfg.advantage == AdvantageKind::EpisodeReturns;
     if !args.quiet {
         let what = if args.resume.is_some() {
@@ -379,6 +470,13 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                 run_dir.display(),
                 args.actors
             );
+            if let Some((python, d, _)) = &python_env {
+                println!(
+                    "launch: {} is a Python environment: Python actors and a Python evaluator ({})",
+                    d.env_id,
+                    python.display()
+                );
+            }
         }
     }
 
@@ -391,6 +489,9 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
             .arg("--actors")
             .arg(total_actors.to_string());
         c.arg("--config").arg(&config_path);
+        if python_env.is_some() {
+            c.arg("--env-description").arg(&env_description);
+        }
         if in_process {
             c.arg("--in-process");
         }
@@ -402,14 +503,27 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         }
         c
     };
-    let actor_cmd = |id: u32| {
-        let mut c = actor_bin.command();
+    let actor_cmd = |id: u32, evaluator: bool| {
+        let mut c = if evaluator {
+            let python = &python_env
+                .as_ref()
+                .expect("only Python environments have one")
+                .0;
+            let mut c = Command::new(python);
+            c.args(["-m", "proxima_actor", "--evaluator"]);
+            c
+        } else {
+            actor_bin.command()
+        };
         c.arg("--run")
             .arg(&run)
             .arg("--actor-id")
             .arg(id.to_string());
         if args.quiet {
             c.arg("--quiet");
+        }
+        if let (Some(_), Some(n)) = (&python_env, args.max_episode_steps) {
+            c.arg("--max-episode-steps").arg(n.to_string());
         }
         c
     };
@@ -418,10 +532,17 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
     let mut learner_restart_at: Option<Instant> = None;
     let mut actors: Vec<ActorSlot> = Vec::new();
     if !in_process {
-        for id in 0..args.actors {
+        let evaluators = u32::from(python_env.is_some());
+        for (id, evaluator) in (0..args.actors)
+            .map(|id| (id, false))
+            .chain((0..evaluators).map(|id| (id, true)))
+        {
+            let (child, stderr) = spawn_followed(actor_cmd(id, evaluator))?;
             actors.push(ActorSlot {
                 id,
-                child: Some(spawn(actor_cmd(id))?),
+                evaluator,
+                child: Some(child),
+                stderr,
                 restarts: 0,
                 restart_at: None,
             });
@@ -536,10 +657,10 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                     if !status.success() && !stopping {
                         if slot.restarts >= args.max_actor_restarts {
                             eprintln!(
-                                "launch: actor {} failed {} times (last: {}); giving up on the run",
-                                slot.id,
+                                "launch: {} failed {} times (last: {}); giving up on the run",
+                                slot.name(),
                                 slot.restarts + 1,
-                                describe(status)
+                                slot.ending(status)
                             );
                             gave_up = true;
                             if let Some(l) = &learner {
@@ -549,9 +670,9 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                         } else {
                             let backoff = Duration::from_millis(100u64 << slot.restarts.min(6));
                             eprintln!(
-                                "launch: actor {} ended ({}); restarting it in {backoff:?}",
-                                slot.id,
-                                describe(status)
+                                "launch: {} ended ({}); restarting it in {backoff:?}",
+                                slot.name(),
+                                slot.ending(status)
                             );
                             slot.restarts += 1;
                             slot.restart_at = Some(now + backoff);
@@ -560,7 +681,9 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
                 }
             } else if let Some(at) = slot.restart_at {
                 if now >= at && learner_alive && forwarded_at.is_none() && !gave_up {
-                    slot.child = Some(spawn(actor_cmd(slot.id))?);
+                    let (child, stderr) = spawn_followed(actor_cmd(slot.id, slot.evaluator))?;
+                    slot.child = Some(child);
+                    slot.stderr = stderr;
                     slot.restart_at = None;
                 } else if !learner_alive || forwarded_at.is_some() || gave_up {
                     slot.restart_at = None;

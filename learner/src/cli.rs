@@ -45,6 +45,11 @@ pub struct Args {
     /// Only check that the configured --device can be used here, then exit (0 usable, 2 not)
     #[arg(long)]
     check_device: bool,
+    /// An environment only Python has: the JSON file `python -m proxima_actor.describe ENV`
+    /// printed (spaces, time limit, threshold); the evaluator process (`python -m
+    /// proxima_actor --run R --evaluator`) plays the greedy evaluations. launch writes it.
+    #[arg(long, value_name = "FILE")]
+    env_description: Option<PathBuf>,
     #[command(flatten)]
     hyperparameters: PpoOverrides,
 }
@@ -68,10 +73,26 @@ pub fn main(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> ! {
         args.resume
             .then(|| run_dir.join(crate::config::files::CONFIG_FILE))
     });
-    let cfg = match crate::config::effective_config(
+    let python_env = match &args.env_description {
+        Some(path) => match std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read --env-description {}: {e}", path.display()))
+            .and_then(|text| {
+                crate::config::EnvDescription::from_json(&text)
+                    .map_err(|e| format!("--env-description {}: {e}", path.display()))
+            }) {
+            Ok(d) => Some(d),
+            Err(e) => {
+                eprintln!("learner: error: {e}");
+                crate::exit_now(2);
+            }
+        },
+        None => None,
+    };
+    let cfg = match crate::config::effective_config_for(
         args.preset,
         config_file.as_deref(),
         &args.hyperparameters,
+        python_env.as_ref(),
     ) {
         Ok(c) => c,
         Err(e) => {
@@ -103,6 +124,13 @@ pub fn main(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> ! {
     proxima_protocol::shutdown::install();
     let in_process =
         args.in_process || cfg.advantage == crate::config::AdvantageKind::EpisodeReturns;
+    if in_process && python_env.is_some() {
+        eprintln!(
+            "learner: error: {} is a Python environment: only actors step it (drop --in-process)",
+            cfg.env_id
+        );
+        crate::exit_now(2);
+    }
     let result = if in_process {
         crate::in_process::train_in_process(
             &cfg,
@@ -118,6 +146,7 @@ pub fn main(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> ! {
             num_actors: args.actors,
             quiet: args.quiet,
             resume: args.resume,
+            python_env,
         };
         run_learner(&cfg, &opts)
     };

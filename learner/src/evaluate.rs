@@ -28,7 +28,7 @@ pub struct EvalResult {
 
 impl EvalResult {
     /// Statistics of `returns`; a mean of no episodes is NaN.
-    fn from_returns(returns: Vec<f64>, complete: bool) -> Self {
+    pub(crate) fn from_returns(returns: Vec<f64>, complete: bool) -> Self {
         let n = returns.len().max(1) as f64;
         let mean = if returns.is_empty() {
             f64::NAN

@@ -33,7 +33,7 @@ pub fn train_in_process(
         mut log,
         obs_dim,
         ..
-    } = start_run(cfg, run_dir, resume, quiet)?;
+    } = start_run(cfg, run_dir, resume, quiet, None)?;
     let mut experience = Experience::new(cfg, &updater.policy, obs_dim)?;
     let reason = loop {
         if stop() {

@@ -22,6 +22,8 @@
 //!   the autograd gradient as the specification.
 //! - [`evaluate`]: greedy evaluation over fresh episodes, its confirmation; the solved criteria.
 //! - [`background_eval`]: evaluation on its own thread for asynchronous runs.
+//! - [`remote_eval`]: evaluation by an evaluator process, for an environment only Python
+//!   has (the same seam: hand over a snapshot, collect its judgement).
 //! - [`run_log`]: counters, `metrics.csv`, progress lines and bar, the stop decision.
 //! - [`checkpoint`]: the atomic checkpoint folder and resuming from it.
 //! - [`summary`]: `summary.json`.
@@ -48,6 +50,7 @@ pub mod loss;
 pub mod network;
 pub mod optim;
 pub mod plots;
+pub mod remote_eval;
 pub mod reward_scale;
 pub mod run_log;
 pub mod service;

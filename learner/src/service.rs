@@ -5,11 +5,12 @@
 //! [`run_learner`] is the driver; each of its steps is a method of [`Learner`] below, in
 //! the order the driver calls them.
 
-use crate::background_eval::{BackgroundEvaluator, EvalJob};
+use crate::background_eval::{BackgroundEvaluator, EvalDone, EvalJob};
 use crate::batch::{Batch, BatchBuilder, Segment};
 use crate::behavior_check::RecentPolicies;
 use crate::checkpoint;
 use crate::config::PpoConfig;
+use crate::remote_eval::RemoteEvaluator;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
 use crate::training::{
@@ -36,6 +37,10 @@ pub struct ServiceOptions {
     pub quiet: bool,
     /// Continue from the run directory's last checkpoint.
     pub resume: bool,
+    /// An environment only Python has (`python -m proxima_actor.describe`'s description):
+    /// the run spec and validation bounds come from it, and an evaluator process plays the
+    /// greedy evaluations.
+    pub python_env: Option<crate::config::EnvDescription>,
 }
 
 /// How often the newest spec and weights are re-sent for actors that joined late.
@@ -71,6 +76,39 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
         learner.checkpoint()?;
     };
     learner.finish(reason)
+}
+
+/// Who judges the snapshots: the in-process evaluation thread, or the evaluator process of an
+/// environment only Python has. The same three calls either way.
+enum Evaluator {
+    InThread(BackgroundEvaluator),
+    Remote(RemoteEvaluator),
+}
+
+impl Evaluator {
+    /// Starts judging `job` unless a judgement is under way.
+    fn submit(&mut self, job: EvalJob) -> Result<bool> {
+        Ok(match self {
+            Evaluator::InThread(bg) => bg.submit(job),
+            Evaluator::Remote(r) => r.submit(job)?,
+        })
+    }
+
+    /// Waits for the judgement under way (`None`: none, or a stop was requested).
+    fn wait_result(&mut self) -> Result<Option<EvalDone>> {
+        Ok(match self {
+            Evaluator::InThread(bg) => bg.wait_result(),
+            Evaluator::Remote(r) => r.wait_result()?,
+        })
+    }
+
+    /// The finished judgement, if there is one (never blocks).
+    fn try_result(&mut self) -> Result<Option<EvalDone>> {
+        Ok(match self {
+            Evaluator::InThread(bg) => bg.try_result(),
+            Evaluator::Remote(r) => r.try_result()?,
+        })
+    }
 }
 
 /// What gathering a batch ended with.
@@ -109,8 +147,9 @@ struct Learner<'a> {
     last_rollout: Instant,
     told_waiting: bool,
     /// Asynchronous runs evaluate on a thread of their own; synchronous runs inline, so
-    /// that where they stop does not depend on timing.
-    background: Option<BackgroundEvaluator>,
+    /// that where they stop does not depend on timing. A Python environment's evaluations
+    /// are the evaluator process's, in either mode.
+    background: Option<Evaluator>,
     evals_started: u64,
     /// The snapshot a background evaluation judged solved: the policy the run keeps.
     solved_snapshot: Option<EvalJob>,
@@ -131,7 +170,13 @@ impl<'a> Learner<'a> {
             device,
             resumed_version,
             env_spec,
-        } = start_run(cfg, Some(&opts.run_dir), opts.resume, opts.quiet)?;
+        } = start_run(
+            cfg,
+            Some(&opts.run_dir),
+            opts.resume,
+            opts.quiet,
+            opts.python_env.as_ref(),
+        )?;
         let arch = updater.policy.arch().clone();
         let spec = RunSpec {
             protocol_version: PROTOCOL_VERSION,
@@ -172,10 +217,24 @@ impl<'a> Learner<'a> {
                 max_episode_steps: env_spec.max_episode_steps,
             },
         };
-        let background = if cfg.synchronous {
+        let background = if opts.python_env.is_some() {
+            // The learner cannot step this environment: the evaluator process plays the
+            // episodes, in synchronous runs too (the learner then waits for each judgement).
+            Some(Evaluator::Remote(RemoteEvaluator::new(
+                &node,
+                &opts.run,
+                arch.num_params(),
+                learner_start,
+                cfg.eval_episodes as usize,
+                give_up_below(cfg),
+                cfg.reward_threshold,
+                confirm_episodes(cfg),
+                env_spec.max_episode_return,
+            )?))
+        } else if cfg.synchronous {
             None
         } else {
-            Some(
+            Some(Evaluator::InThread(
                 BackgroundEvaluator::new(
                     &arch,
                     &cfg.env_id,
@@ -185,7 +244,7 @@ impl<'a> Learner<'a> {
                     confirm_episodes(cfg),
                 )
                 .map_err(anyhow::Error::msg)?,
-            )
+            ))
         };
         let needed = if cfg.synchronous {
             (segments_per_version(cfg, opts.num_actors) * opts.num_actors) as usize
@@ -394,7 +453,13 @@ impl<'a> Learner<'a> {
             // The previous snapshot's judgement first: training stays at most one update
             // ahead of it, so a run stops within one update of the snapshot that solved it,
             // and every due snapshot is judged.
-            if let Some(done) = self.background.as_mut().and_then(|bg| bg.wait_result()) {
+            if let Some(done) = self
+                .background
+                .as_mut()
+                .map(|bg| bg.wait_result())
+                .transpose()?
+                .flatten()
+            {
                 self.record_judgement(done)?;
             }
         }
@@ -410,8 +475,15 @@ impl<'a> Learner<'a> {
                 env_steps: self.log.env_steps,
                 weights: self.weights.host_weights.clone(),
                 seed: eval_seed(self.cfg.seed, self.evals_started),
-            });
+            })?;
             self.evals_started += 1;
+            if self.cfg.synchronous {
+                // A synchronous run on a Python environment: judged before the next batch,
+                // so where it stops does not depend on timing.
+                if let Some(done) = bg.wait_result()? {
+                    self.record_judgement(done)?;
+                }
+            }
         }
         Ok(())
     }
@@ -421,7 +493,13 @@ impl<'a> Learner<'a> {
     /// in the update).
     fn collect_evaluation(&mut self) -> Result<Option<StopReason>> {
         if self.solved_snapshot.is_none() {
-            if let Some(done) = self.background.as_mut().and_then(|bg| bg.try_result()) {
+            if let Some(done) = self
+                .background
+                .as_mut()
+                .map(|bg| bg.try_result())
+                .transpose()?
+                .flatten()
+            {
                 self.record_judgement(done)?;
             }
         }
@@ -429,7 +507,7 @@ impl<'a> Learner<'a> {
     }
 
     /// Records one background evaluation; keeps its snapshot when it judged it solved.
-    fn record_judgement(&mut self, done: crate::background_eval::EvalDone) -> Result<()> {
+    fn record_judgement(&mut self, done: EvalDone) -> Result<()> {
         let result = done
             .result
             .map_err(|e| anyhow::anyhow!("evaluation failed: {e}"))?;

@@ -3,7 +3,7 @@
 //! evaluation, the evaluation settings, checkpoints and the checkpointed counters.
 
 use crate::checkpoint::{self, TrainingState};
-use crate::config::{files, parse_device, PpoConfig, SolvedCriterion};
+use crate::config::{files, parse_device, EnvDescription, PpoConfig, SolvedCriterion};
 use crate::network::Policy;
 use crate::optim::annealed_lr;
 use crate::run_log::RunLog;
@@ -40,19 +40,24 @@ pub struct RunStart {
 
 /// Builds the network for `cfg`'s environment (seeded), prepares `run_dir` (its
 /// configuration file; a fresh metrics file, or the checkpoint to resume from) and opens
-/// the run log.
+/// the run log. `python_env` describes an environment only Python has.
 pub fn start_run(
     cfg: &PpoConfig,
     run_dir: Option<&Path>,
     resume: bool,
     quiet: bool,
+    python_env: Option<&EnvDescription>,
 ) -> Result<RunStart> {
     let device =
         crate::network::usable_device(parse_device(&cfg.device).map_err(anyhow::Error::msg)?)
             .map_err(|e| anyhow::Error::new(BadDevice(e)))?;
-    let env = proxima_envs::make(&cfg.env_id)?;
-    let obs_dim = env.spec().observation_space.dim();
-    let action = proxima_rollout::distribution_for(&env.spec().action_space);
+    // An environment only Python has is known by its description; every other by proxima_envs.
+    let env_spec = match python_env {
+        Some(d) => d.env_spec(),
+        None => proxima_envs::make(&cfg.env_id)?.spec().clone(),
+    };
+    let obs_dim = env_spec.observation_space.dim();
+    let action = proxima_rollout::distribution_for(&env_spec.action_space);
     tch::manual_seed(cfg.seed as i64);
     let policy = Policy::new(&cfg.policy_arch(obs_dim, action), device)?;
     let mut updater = PpoUpdater::new(policy, cfg);
@@ -105,7 +110,7 @@ pub fn start_run(
         obs_dim,
         device,
         resumed_version: resumed.map(|l| l.state.policy_version),
-        env_spec: env.spec().clone(),
+        env_spec,
     })
 }
 

@@ -13,7 +13,7 @@ fn a_resumed_learner_continues_every_counter() {
     let dir = std::env::temp_dir().join(format!("proxima-counters-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let cfg = PpoConfig::preset(Preset::Fast);
-    let mut first = start_run(&cfg, Some(&dir), false, true).unwrap();
+    let mut first = start_run(&cfg, Some(&dir), false, true, None).unwrap();
     for _ in 0..3 {
         first.log.counters.rejections.record(Rejection::NonFinite);
     }
@@ -33,7 +33,7 @@ fn a_resumed_learner_continues_every_counter() {
     )
     .unwrap();
 
-    let resumed: RunLog = start_run(&cfg, Some(&dir), true, true).unwrap().log;
+    let resumed: RunLog = start_run(&cfg, Some(&dir), true, true, None).unwrap().log;
     let c = &resumed.counters;
     assert_eq!(c.rejections.get(Rejection::NonFinite), 3);
     assert_eq!(c.rejections.get(Rejection::BehaviorMismatch), 1);

@@ -241,6 +241,11 @@ pub enum ProtocolError {
         index: usize,
     },
 
+    /// An evaluator sent a result that does not follow the format of
+    /// [`crate::EvalResultHeader`].
+    #[error("a malformed evaluation result: {0}")]
+    BadEvalResult(String),
+
     /// Processes of a run with this name are still alive.
     #[error(
         "run {run:?} is in use by live processes ({nodes}); stop them first or choose another \

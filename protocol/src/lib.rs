@@ -16,13 +16,16 @@
 //! - [`layout`]: [`RolloutLayout`], the order and size of the f32 sections in one rollout
 //!   payload, and the borrowed section views [`RolloutSections`] / [`RolloutSectionsMut`].
 //! - [`wire`]: the fixed `#[repr(C)]` headers and messages that travel in shared memory:
-//!   [`WeightsHeader`], [`RolloutHeader`], [`ControlMessage`], stop reasons.
+//!   [`WeightsHeader`], [`RolloutHeader`], [`ControlMessage`], stop reasons, [`EvalRequest`],
+//!   [`EvalResultHeader`].
 //! - [`services`]: service names and every QoS setting in one place ([`services::settings`]),
 //!   the `open_*_service` functions, and the typed ports built on them: [`RunSpecPublisher`] /
 //!   [`RunSpecSubscriber`], [`WeightsPublisher`] / [`WeightsSubscriber`], [`RolloutPublisher`]
 //!   (zero-copy [`RolloutLoan`]) / [`RolloutSubscriber`] ([`Received`], [`ValidRollout`]),
 //!   [`ControlPublisher`] / [`ControlSubscriber`], and the wake-up events
-//!   ([`RolloutReadyListener`], [`WeightsReadyNotifier`], [`WeightsReadyListener`]).
+//!   ([`RolloutReadyListener`], [`WeightsReadyNotifier`], [`WeightsReadyListener`]), and the
+//!   evaluation services of an environment only Python has ([`EvalRequestPublisher`] /
+//!   [`EvalResultSubscriber`]: the learner's side; the evaluator is Python).
 //! - [`validate`]: pure checks of a received rollout ([`validate_rollout`]) with one
 //!   [`Rejection`] per reason and [`RejectionCounts`].
 //! - [`error`]: the error type of every fallible call, [`ProtocolError`].
@@ -49,19 +52,24 @@ pub use run::{
     validate_domain, validate_run_name, DOMAIN_ENV, MAX_NODE_NAME_LEN, MAX_RUN_NAME_LEN,
 };
 pub use services::{
-    ControlPublisher, ControlSubscriber, Received, RolloutLoan, RolloutPublisher,
-    RolloutReadyListener, RolloutSubscriber, RunSpecPublisher, RunSpecSubscriber, ValidRollout,
-    WeightsPublisher, WeightsReadyListener, WeightsReadyNotifier, WeightsSubscriber,
+    ControlPublisher, ControlSubscriber, EvalRequestPublisher, EvalResultSubscriber, Received,
+    RolloutLoan, RolloutPublisher, RolloutReadyListener, RolloutSubscriber, RunSpecPublisher,
+    RunSpecSubscriber, ValidRollout, WeightsPublisher, WeightsReadyListener, WeightsReadyNotifier,
+    WeightsSubscriber,
 };
 pub use spec::{ActionShape, RunSpec};
 pub use validate::{validate_rollout, Rejection, RejectionCounts, ValidationContext, ValueBounds};
-pub use wire::{stop_reason, ControlMessage, RolloutHeader, WeightsHeader, COMMAND_STOP};
+pub use wire::{
+    stop_reason, ControlMessage, EvalRequest, EvalResultHeader, RolloutHeader, WeightsHeader,
+    COMMAND_STOP,
+};
 
 /// Version of this wire protocol. Carried in every message; a process that receives another
 /// number refuses the message ([`ProtocolError::VersionMismatch`] or
 /// [`Rejection::WrongProtocolVersion`]). Bump it with every change to a wire type, a service
-/// name or a service setting. (3: the rollout queue grew from 8 to 64 for the bridge.)
-pub const PROTOCOL_VERSION: u32 = 3;
+/// name or a service setting. (3: the rollout queue grew from 8 to 64 for the bridge; 4: the
+/// evaluation services of environments only Python has.)
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Most actors one run may have. Sizes the per-service limits (publishers, subscribers,
 /// notifiers, listeners, nodes); [`RunSpec::num_actors`] must not exceed it.

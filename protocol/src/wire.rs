@@ -1,5 +1,5 @@
 //! Fixed-layout types that travel in shared memory: the user headers of the weights and
-//! rollout services and the control message.
+//! rollout services, the control message, and the evaluation request and result headers.
 //!
 //! All are `#[repr(C)]` with explicit padding fields (no implicit padding bytes) and a pinned
 //! iceoryx2 type name carrying the protocol version, so a process built from another protocol
@@ -104,6 +104,58 @@ pub struct ControlMessage {
     pub _reserved: u32,
 }
 
+/// User header of one evaluation request (`proxima/eval_requests`): "play `num_episodes`
+/// fresh greedy episodes of these weights, episode `k` seeded `first_seed + k`". The payload
+/// is the weights, `[f32; num_params]` in the policy's parameter order. A request with
+/// `num_episodes = 0` cancels the one being played.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("proxima::EvalRequest/v1")]
+#[repr(C)]
+pub struct EvalRequest {
+    /// [`crate::PROTOCOL_VERSION`] of the learner.
+    pub protocol_version: u32,
+    /// Episodes to play (0: cancel).
+    pub num_episodes: u32,
+    /// The requesting learner's incarnation (as in its run spec).
+    pub learner_start_unix_ms: u64,
+    /// Distinct per request of one learner incarnation (+1 each).
+    pub request_id: u64,
+    /// Policy version of the weights (informational).
+    pub policy_version: u64,
+    /// Seed of episode 0; episode `k` is reset with `first_seed + k`.
+    pub first_seed: u64,
+    /// Number of f32 parameters in the payload.
+    pub num_params: u64,
+}
+
+/// User header of one evaluation result (`proxima/eval_results`); the payload is
+/// `num_results` triples `(episode index k, return, length)` as f32 (at least one f32 is
+/// sent, zero when `num_results` is 0). Results stream as episodes end; `done = 1` on the
+/// last one of a request, when all `num_episodes` were played.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("proxima::EvalResultHeader/v1")]
+#[repr(C)]
+pub struct EvalResultHeader {
+    /// [`crate::PROTOCOL_VERSION`] of the evaluator.
+    pub protocol_version: u32,
+    /// The evaluator's id (its `--actor-id`).
+    pub evaluator_id: u32,
+    /// The request's `learner_start_unix_ms`.
+    pub learner_start_unix_ms: u64,
+    /// The request answered.
+    pub request_id: u64,
+    /// The request's policy version.
+    pub policy_version: u64,
+    /// Triples in the payload.
+    pub num_results: u32,
+    /// 1 when every episode of the request has been played and sent.
+    pub done: u32,
+    /// Episodes of the request played so far by this evaluator.
+    pub episodes_played: u32,
+    /// Always 0 (explicit padding).
+    pub _reserved: u32,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,6 +166,8 @@ mod tests {
         assert_eq!(size_of::<WeightsHeader>(), 32);
         assert_eq!(size_of::<RolloutHeader>(), 56);
         assert_eq!(size_of::<ControlMessage>(), 24);
+        assert_eq!(size_of::<EvalRequest>(), 48);
+        assert_eq!(size_of::<EvalResultHeader>(), 48);
         assert_eq!(align_of::<RolloutHeader>(), 8);
     }
 

@@ -9,19 +9,17 @@ Two ways in:
   saved policy (``policy.json`` + ``policy.safetensors``) on Gymnasium's own environment,
   like the Rust ``evaluate``, and prints mean, standard deviation, min and max.
 
-**Proposed protocol** (not in ``proxima-protocol`` yet; the types here are the proposal and
-must move there, with a wire test, before a learner uses them):
+**Protocol** (``protocol/src/services/evaluation.rs`` defines it; the headers are
+:class:`~proxima_actor.wire.EvalRequest` and :class:`~proxima_actor.wire.EvalResultHeader`,
+checked against the Rust types by ``tests/tests/python_actor.rs``):
 
-- ``proxima/eval_requests``: pub-sub, payload ``[f32]`` = the weights to judge (the policy's
-  flat parameter vector), user header :class:`EvalRequest`; history 1, buffer 1, borrowed 1,
-  safe overflow on (a newer request replaces an older one), max_publishers 2 (learner and a
-  restarted learner), max_subscribers = the broadcast services' count. The learner notifies
-  ``weights_ready`` after publishing one (evaluators already wait on it).
+- ``proxima/eval_requests``: pub-sub, payload ``[f32]`` = the weights to judge, history 1
+  (an evaluator that starts late, or again after a crash, gets the newest request), safe
+  overflow on (a newer request replaces an older one). The learner notifies
+  ``weights_ready`` after publishing one (evaluators wait on it).
 - ``proxima/eval_results``: pub-sub, payload ``[f32]`` = ``num_results`` triples
-  ``(episode index, return, length)``, user header :class:`EvalResult`; no history, buffer 8,
-  borrowed 4, safe overflow off (DiscardData), max_publishers ``MAX_ACTORS + 2``,
-  max_subscribers 2. The evaluator notifies ``rollout_ready`` after each send (the learner's
-  main wait already wakes on it).
+  ``(episode index, return, length)``; no history, no overflow. The evaluator notifies
+  ``rollout_ready`` after each send (the learner's main wait already wakes on it).
 - Episode ``k`` (``0 <= k < num_episodes``) of a request is seeded ``first_seed + k``, so the
   learner chooses fresh seeds (a counter over the run, as for its own evaluations) and any
   evaluator plays the same episodes; results stream as episodes finish (every 50 ms at most
@@ -50,50 +48,11 @@ from . import services as svc
 from .actor import INTERRUPTED, STOPPED, ActorOptions, Ports, Shutdown, SpecMismatch, check_spec, log
 from .envs import ActionConverter, distribution_for, obs_dim_of
 from .run import open_node
-from .wire import PROTOCOL_VERSION
+from .wire import PROTOCOL_VERSION, EvalRequest, EvalResultHeader
 
 
-class EvalRequest(ctypes.Structure):
-    """Proposed user header of ``proxima/eval_requests`` (48 bytes, no implicit padding)."""
-
-    _fields_ = [
-        ("protocol_version", ctypes.c_uint32),
-        ("num_episodes", ctypes.c_uint32),
-        ("learner_start_unix_ms", ctypes.c_uint64),
-        ("request_id", ctypes.c_uint64),
-        ("policy_version", ctypes.c_uint64),
-        ("first_seed", ctypes.c_uint64),
-        ("num_params", ctypes.c_uint64),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "proxima::EvalRequest/v1"
-
-
-class EvalResult(ctypes.Structure):
-    """Proposed user header of ``proxima/eval_results`` (48 bytes, no implicit padding)."""
-
-    _fields_ = [
-        ("protocol_version", ctypes.c_uint32),
-        ("evaluator_id", ctypes.c_uint32),
-        ("learner_start_unix_ms", ctypes.c_uint64),
-        ("request_id", ctypes.c_uint64),
-        ("policy_version", ctypes.c_uint64),
-        ("num_results", ctypes.c_uint32),
-        ("done", ctypes.c_uint32),
-        ("episodes_played", ctypes.c_uint32),
-        ("_reserved", ctypes.c_uint32),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "proxima::EvalResult/v1"
-
-
-EVAL_REQUESTS = "proxima/eval_requests"
-EVAL_RESULTS = "proxima/eval_results"
-EVAL_RESULTS_BUFFER = 8
+EVAL_REQUESTS = svc.Names.EVAL_REQUESTS
+EVAL_RESULTS = svc.Names.EVAL_RESULTS
 #: Results are sent at least this often while episodes finish.
 RESULT_INTERVAL_S = 0.05
 
@@ -106,8 +65,8 @@ def open_eval_requests_service(node, run: str):
         lambda: node.service_builder(svc._name(EVAL_REQUESTS))
         .publish_subscribe(svc.iox.Slice[ctypes.c_float])
         .user_header(EvalRequest)
-        .max_publishers(2)
-        .max_subscribers(S.BROADCAST_MAX_SUBSCRIBERS)
+        .max_publishers(S.EVAL_REQUESTS_MAX_PUBLISHERS)
+        .max_subscribers(S.EVAL_REQUESTS_MAX_SUBSCRIBERS)
         .max_nodes(S.MAX_NODES)
         .history_size(1)
         .subscriber_max_buffer_size(1)
@@ -123,13 +82,13 @@ def open_eval_results_service(node, run: str):
         EVAL_RESULTS,
         lambda: node.service_builder(svc._name(EVAL_RESULTS))
         .publish_subscribe(svc.iox.Slice[ctypes.c_float])
-        .user_header(EvalResult)
-        .max_publishers(S.ROLLOUT_MAX_PUBLISHERS)
-        .max_subscribers(S.ROLLOUT_MAX_SUBSCRIBERS)
+        .user_header(EvalResultHeader)
+        .max_publishers(S.EVAL_RESULTS_MAX_PUBLISHERS)
+        .max_subscribers(S.EVAL_RESULTS_MAX_SUBSCRIBERS)
         .max_nodes(S.MAX_NODES)
         .history_size(0)
-        .subscriber_max_buffer_size(EVAL_RESULTS_BUFFER)
-        .subscriber_max_borrowed_samples(4)
+        .subscriber_max_buffer_size(S.EVAL_RESULTS_BUFFER)
+        .subscriber_max_borrowed_samples(S.EVAL_RESULTS_MAX_BORROWED)
         .enable_safe_overflow(False),
     )
 

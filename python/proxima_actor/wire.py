@@ -16,7 +16,7 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 #: ``proxima_protocol::PROTOCOL_VERSION``.
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 
 #: ``proxima_protocol::MAX_ACTORS``.
 MAX_ACTORS = 64
@@ -91,11 +91,54 @@ class ControlMessage(ctypes.Structure):
         return "proxima::ControlMessage/v1"
 
 
+class EvalRequest(ctypes.Structure):
+    """User header of ``proxima/eval_requests`` (48 bytes): play ``num_episodes`` greedy
+    episodes of the weights in the payload (``[f32; num_params]``), episode ``k`` seeded
+    ``first_seed + k``; ``num_episodes = 0`` cancels."""
+
+    _fields_ = [
+        ("protocol_version", ctypes.c_uint32),
+        ("num_episodes", ctypes.c_uint32),
+        ("learner_start_unix_ms", ctypes.c_uint64),
+        ("request_id", ctypes.c_uint64),
+        ("policy_version", ctypes.c_uint64),
+        ("first_seed", ctypes.c_uint64),
+        ("num_params", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "proxima::EvalRequest/v1"
+
+
+class EvalResultHeader(ctypes.Structure):
+    """User header of ``proxima/eval_results`` (48 bytes); payload ``num_results`` f32
+    triples ``(k, return, length)``, ``done = 1`` on a request's last."""
+
+    _fields_ = [
+        ("protocol_version", ctypes.c_uint32),
+        ("evaluator_id", ctypes.c_uint32),
+        ("learner_start_unix_ms", ctypes.c_uint64),
+        ("request_id", ctypes.c_uint64),
+        ("policy_version", ctypes.c_uint64),
+        ("num_results", ctypes.c_uint32),
+        ("done", ctypes.c_uint32),
+        ("episodes_played", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "proxima::EvalResultHeader/v1"
+
+
 #: Every wire struct, by its Rust name (for the layout test).
 STRUCTS = {
     "WeightsHeader": WeightsHeader,
     "RolloutHeader": RolloutHeader,
     "ControlMessage": ControlMessage,
+    "EvalRequest": EvalRequest,
+    "EvalResultHeader": EvalResultHeader,
 }
 
 # Section sizes, as ``layout::SectionSize``.

@@ -119,7 +119,7 @@ def test_evaluator_process_serves_a_request_and_stops():
             if x is None:
                 time.sleep(0.01)
                 continue
-            rh = ev.EvalResult.from_buffer_copy(x.user_header().contents)
+            rh = ev.EvalResultHeader.from_buffer_copy(x.user_header().contents)
             vals = np.ctypeslib.as_array((ctypes.c_float * (3 * max(1, rh.num_results))).from_address(x.payload_ptr)).copy()
             x.delete()
             assert (rh.request_id, rh.policy_version, rh.learner_start_unix_ms) == (1, 7, stamp)

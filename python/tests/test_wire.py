@@ -26,7 +26,9 @@ def test_constants(rust):
         assert getattr(specmod, name) == value, name
 
 
-@pytest.mark.parametrize("name", ["WeightsHeader", "RolloutHeader", "ControlMessage"])
+@pytest.mark.parametrize(
+    "name", ["WeightsHeader", "RolloutHeader", "ControlMessage", "EvalRequest", "EvalResultHeader"]
+)
 def test_structs_have_the_rust_layout(rust, name):
     r = rust["structs"][name]
     py = wire.STRUCTS[name]
@@ -35,6 +37,8 @@ def test_structs_have_the_rust_layout(rust, name):
     py_fields = [(f, getattr(py, f).offset, getattr(py, f).size) for f, _ in py._fields_]
     rust_fields = [(f["name"], f["offset"], f["size"]) for f in r["fields"]]
     assert py_fields == rust_fields, name
+    assert py.type_name() == r["type_name"], name
+    assert set(wire.STRUCTS) == set(rust["structs"]), "a wire struct is missing on one side"
 
 
 def test_sections_and_ranges(rust):

@@ -24,9 +24,10 @@
 use proxima_policy::{HostPolicy, PolicyArch};
 use proxima_protocol::services::{names, settings};
 use proxima_protocol::{
-    layout::SECTIONS, ActionShape, ControlMessage, ControlPublisher, Received, RolloutHeader,
-    RolloutLayout, RolloutReadyListener, RolloutSubscriber, RunSpec, RunSpecPublisher,
-    ValidationContext, ValueBounds, WeightsHeader, WeightsPublisher, PROTOCOL_VERSION,
+    layout::SECTIONS, ActionShape, ControlMessage, ControlPublisher, EvalRequest, EvalResultHeader,
+    Received, RolloutHeader, RolloutLayout, RolloutReadyListener, RolloutSubscriber, RunSpec,
+    RunSpecPublisher, ValidationContext, ValueBounds, WeightsHeader, WeightsPublisher,
+    PROTOCOL_VERSION,
 };
 use proxima_tests::*;
 use serde_json::{json, Value};
@@ -129,6 +130,12 @@ macro_rules! fields {
     };
 }
 
+/// The pinned iceoryx2 type name of a wire type (iceoryx2 refuses a port of another name).
+fn type_name<T: iceoryx2::prelude::ZeroCopySend>() -> &'static str {
+    // SAFETY: type_name only returns the string the derive pinned.
+    unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() }
+}
+
 fn struct_json(size: usize, align: usize, fields: Vec<Value>) -> Value {
     // The fields listed must cover the struct exactly (the wire types have no implicit
     // padding): a field added on the Rust side and not here fails this.
@@ -213,7 +220,7 @@ fn sample_specs() -> Vec<RunSpec> {
 
 /// What `proxima-protocol` says about the wire format, for `python/tests/test_wire.py`.
 fn wire_description() -> Value {
-    let structs = json!({
+    let mut structs = json!({
         "WeightsHeader": struct_json(
             std::mem::size_of::<WeightsHeader>(),
             std::mem::align_of::<WeightsHeader>(),
@@ -230,7 +237,28 @@ fn wire_description() -> Value {
             std::mem::align_of::<ControlMessage>(),
             fields!(ControlMessage; protocol_version, command, learner_start_unix_ms, reason, _reserved),
         ),
+        "EvalRequest": struct_json(
+            std::mem::size_of::<EvalRequest>(),
+            std::mem::align_of::<EvalRequest>(),
+            fields!(EvalRequest; protocol_version, num_episodes, learner_start_unix_ms,
+                request_id, policy_version, first_seed, num_params),
+        ),
+        "EvalResultHeader": struct_json(
+            std::mem::size_of::<EvalResultHeader>(),
+            std::mem::align_of::<EvalResultHeader>(),
+            fields!(EvalResultHeader; protocol_version, evaluator_id, learner_start_unix_ms,
+                request_id, policy_version, num_results, done, episodes_played, _reserved),
+        ),
     });
+    for (name, t) in [
+        ("WeightsHeader", type_name::<WeightsHeader>()),
+        ("RolloutHeader", type_name::<RolloutHeader>()),
+        ("ControlMessage", type_name::<ControlMessage>()),
+        ("EvalRequest", type_name::<EvalRequest>()),
+        ("EvalResultHeader", type_name::<EvalResultHeader>()),
+    ] {
+        structs[name]["type_name"] = json!(t);
+    }
     let sections: Vec<Value> = SECTIONS
         .iter()
         .map(|(name, size)| json!([name, format!("{size:?}")]))
@@ -296,6 +324,7 @@ fn wire_description() -> Value {
             "RUN_SPEC": names::RUN_SPEC, "WEIGHTS": names::WEIGHTS, "ROLLOUTS": names::ROLLOUTS,
             "CONTROL": names::CONTROL, "ROLLOUT_READY": names::ROLLOUT_READY,
             "WEIGHTS_READY": names::WEIGHTS_READY,
+            "EVAL_REQUESTS": names::EVAL_REQUESTS, "EVAL_RESULTS": names::EVAL_RESULTS,
         },
         "settings": {
             "MAX_NODES": settings::MAX_NODES,
@@ -313,6 +342,12 @@ fn wire_description() -> Value {
             "ROLLOUT_READY_MAX_LISTENERS": settings::ROLLOUT_READY_MAX_LISTENERS,
             "WEIGHTS_READY_MAX_NOTIFIERS": settings::WEIGHTS_READY_MAX_NOTIFIERS,
             "WEIGHTS_READY_MAX_LISTENERS": settings::WEIGHTS_READY_MAX_LISTENERS,
+            "EVAL_REQUESTS_MAX_PUBLISHERS": settings::EVAL_REQUESTS_MAX_PUBLISHERS,
+            "EVAL_REQUESTS_MAX_SUBSCRIBERS": settings::EVAL_REQUESTS_MAX_SUBSCRIBERS,
+            "EVAL_RESULTS_MAX_PUBLISHERS": settings::EVAL_RESULTS_MAX_PUBLISHERS,
+            "EVAL_RESULTS_MAX_SUBSCRIBERS": settings::EVAL_RESULTS_MAX_SUBSCRIBERS,
+            "EVAL_RESULTS_BUFFER": settings::EVAL_RESULTS_BUFFER,
+            "EVAL_RESULTS_MAX_BORROWED": settings::EVAL_RESULTS_MAX_BORROWED,
         },
     })
 }

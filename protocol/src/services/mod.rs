@@ -12,15 +12,19 @@
 //! | [`names::ROLLOUTS`] | pub-sub, no history, no overflow | `[f32]` + [`RolloutHeader`] | actors → learner |
 //! | [`names::CONTROL`] | pub-sub, history 1 | [`ControlMessage`] | learner, launch → actors |
 //! | [`names::ROLLOUT_READY`] | event | — | actors (after each rollout) → learner |
-//! | [`names::WEIGHTS_READY`] | event | — | learner (after weights or stop) → actors |
+//! | [`names::WEIGHTS_READY`] | event | — | learner (after weights, a stop or an evaluation request) → actors, evaluator |
+//! | [`names::EVAL_REQUESTS`] | pub-sub, history 1 | `[f32]` + [`EvalRequest`] | learner → evaluator (Python environments) |
+//! | [`names::EVAL_RESULTS`] | pub-sub, no history, no overflow | `[f32]` + [`EvalResultHeader`] | evaluator → learner (then rollout_ready) |
 
 mod control;
+mod evaluation;
 mod events;
 mod rollouts;
 mod run_spec;
 mod weights;
 
 pub use control::{ControlPublisher, ControlSubscriber};
+pub use evaluation::{EvalRequestPublisher, EvalResultSubscriber, EvalResults};
 pub use events::{RolloutReadyListener, WeightsReadyListener, WeightsReadyNotifier};
 pub use rollouts::{Received, RolloutLoan, RolloutPublisher, RolloutSubscriber, ValidRollout};
 pub use run_spec::{RunSpecPublisher, RunSpecSubscriber};
@@ -30,7 +34,7 @@ use iceoryx2::prelude::{ipc, ServiceName};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::error::ProtocolError;
-use crate::wire::{ControlMessage, RolloutHeader, WeightsHeader};
+use crate::wire::{ControlMessage, EvalRequest, EvalResultHeader, RolloutHeader, WeightsHeader};
 use crate::Node;
 
 /// Service names (inside the run's isolated iceoryx2 domain, see [`crate::run`]).
@@ -47,6 +51,10 @@ pub mod names {
     pub const ROLLOUT_READY: &str = "proxima/rollout_ready";
     /// "New weights, or a stop, were sent" (event).
     pub const WEIGHTS_READY: &str = "proxima/weights_ready";
+    /// Evaluation requests (pub-sub), for an environment only Python has.
+    pub const EVAL_REQUESTS: &str = "proxima/eval_requests";
+    /// Evaluation results (pub-sub).
+    pub const EVAL_RESULTS: &str = "proxima/eval_results";
 }
 
 /// Every service setting. Shared-memory cost of a pub-sub publisher: its data segment holds
@@ -113,6 +121,21 @@ pub mod settings {
     pub const WEIGHTS_READY_MAX_NOTIFIERS: usize = 8;
     /// weights_ready: listeners (every actor, tools).
     pub const WEIGHTS_READY_MAX_LISTENERS: usize = MAX_ACTORS as usize + EXTRA_PARTICIPANTS;
+
+    /// Evaluation requests: publishers (learner, a restarted learner before clean-up).
+    pub const EVAL_REQUESTS_MAX_PUBLISHERS: usize = 2;
+    /// Evaluation requests: subscribers (evaluators, a restarted one, the bridge, tools).
+    pub const EVAL_REQUESTS_MAX_SUBSCRIBERS: usize = BROADCAST_MAX_SUBSCRIBERS;
+    /// Evaluation results: publishers (evaluators, restarted ones before clean-up).
+    pub const EVAL_RESULTS_MAX_PUBLISHERS: usize = ROLLOUT_MAX_PUBLISHERS;
+    /// Evaluation results: subscribers (the learner, a tool or the bridge).
+    pub const EVAL_RESULTS_MAX_SUBSCRIBERS: usize = ROLLOUT_MAX_SUBSCRIBERS;
+    /// Evaluation results: queued samples per evaluator → learner connection. An evaluator
+    /// sends at most one every 50 ms while episodes end, and the learner reads them between
+    /// batches (a synchronous run: while it waits for the evaluation).
+    pub const EVAL_RESULTS_BUFFER: usize = 8;
+    /// Evaluation results: samples the learner may hold at once.
+    pub const EVAL_RESULTS_MAX_BORROWED: usize = 4;
 }
 
 /// The run-spec service's port factory.
@@ -123,6 +146,10 @@ pub type WeightsService = publish_subscribe::PortFactory<ipc::Service, [f32], We
 pub type RolloutsService = publish_subscribe::PortFactory<ipc::Service, [f32], RolloutHeader>;
 /// The control service's port factory.
 pub type ControlService = publish_subscribe::PortFactory<ipc::Service, ControlMessage, ()>;
+/// The evaluation-request service's port factory.
+pub type EvalRequestsService = publish_subscribe::PortFactory<ipc::Service, [f32], EvalRequest>;
+/// The evaluation-result service's port factory.
+pub type EvalResultsService = publish_subscribe::PortFactory<ipc::Service, [f32], EvalResultHeader>;
 /// An event service's port factory.
 pub type EventService = event::PortFactory<ipc::Service>;
 
@@ -208,6 +235,42 @@ pub fn open_control_service(node: &Node) -> Result<ControlService, ProtocolError
         .subscriber_max_buffer_size(1)
         .subscriber_max_borrowed_samples(1)
         .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the evaluation-request service: `[f32]` with [`EvalRequest`], history 1,
+/// buffer 1, borrowed 1, safe overflow on (a newer request replaces an unread one).
+pub fn open_eval_requests_service(node: &Node) -> Result<EvalRequestsService, ProtocolError> {
+    let name = names::EVAL_REQUESTS;
+    node.service_builder(&service_name(node, name)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<EvalRequest>()
+        .max_publishers(settings::EVAL_REQUESTS_MAX_PUBLISHERS)
+        .max_subscribers(settings::EVAL_REQUESTS_MAX_SUBSCRIBERS)
+        .max_nodes(settings::MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| open_err(node, name, e))
+}
+
+/// Opens (or creates) the evaluation-result service: `[f32]` with [`EvalResultHeader`], no
+/// history, buffer [`settings::EVAL_RESULTS_BUFFER`], safe overflow off.
+pub fn open_eval_results_service(node: &Node) -> Result<EvalResultsService, ProtocolError> {
+    let name = names::EVAL_RESULTS;
+    node.service_builder(&service_name(node, name)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<EvalResultHeader>()
+        .max_publishers(settings::EVAL_RESULTS_MAX_PUBLISHERS)
+        .max_subscribers(settings::EVAL_RESULTS_MAX_SUBSCRIBERS)
+        .max_nodes(settings::MAX_NODES)
+        .history_size(0)
+        .subscriber_max_buffer_size(settings::EVAL_RESULTS_BUFFER)
+        .subscriber_max_borrowed_samples(settings::EVAL_RESULTS_MAX_BORROWED)
+        .enable_safe_overflow(false)
         .open_or_create()
         .map_err(|e| open_err(node, name, e))
 }
