@@ -272,10 +272,15 @@ impl ActorSlot {
         }
     }
 
-    /// How it ended: the status, and the last line it wrote to stderr when there is one.
+    /// How it ended: the status, and when it exited with an error the last line it wrote
+    /// to stderr (its error message; a Python actor's is the traceback's last line). Killed
+    /// by a signal, its last line says nothing about why.
     fn ending(&self, status: ExitStatus) -> String {
+        if status.code().is_none_or(|c| c == 0) {
+            return describe(status);
+        }
         let last = self.stderr.last(Duration::from_millis(500));
-        if last.is_empty() || status.success() {
+        if last.is_empty() {
             describe(status)
         } else {
             format!("{}: {last}", describe(status))

@@ -44,9 +44,14 @@ pub fn describe_env(
         let stderr = String::from_utf8_lossy(&out.stderr);
         let last = stderr.trim().lines().last().unwrap_or("").trim();
         let last = last.strip_prefix("describe: error: ").unwrap_or(last);
+        let hint = if last.contains("ModuleNotFoundError") {
+            " (a module of your own: put its folder on PYTHONPATH)"
+        } else {
+            ""
+        };
         return Err(format!(
             "env_id '{env_id}' is neither one of proxima's own environments ({}) nor one \
-             Python can make: {last}",
+             Python can make: {last}{hint}",
             proxima_envs::known_envs().join(", ")
         ));
     }

@@ -37,3 +37,11 @@ class Exploding(Corridor):
         if self.n >= 5:
             raise RuntimeError("the simulator exploded")
         return super().step(action)
+
+
+class Escaping(Corridor):
+    """Declares observations in [0, 1] and sends 2.0 in their first component: every
+    rollout breaks the bounds the learner validates against."""
+
+    def _obs(self):
+        return np.array([2.0, 1.0])

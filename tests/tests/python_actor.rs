@@ -893,3 +893,229 @@ fn launch_starts_python_actors() {
     assert_eq!(s["rejected_rollouts"], 0, "{s}");
     assert_no_leftovers(&run_name);
 }
+
+/// `launch` on a Python environment, made by its entry point in Python's `PYTHONPATH`.
+fn launch_python_env(dir: &TempDir, run_name: &str, env: &str, extra: &[&str]) -> Command {
+    let mut c = Command::new(bin("launch"));
+    c.args(["--run", run_name, "--env-id", env])
+        .args(["--max-episode-steps", "50", "--seed", "3"])
+        .args(extra)
+        .arg("--python")
+        .arg(python())
+        .arg("--run-dir")
+        .arg(dir.path())
+        .env("PYTHONPATH", workspace_root().join("python/tests"))
+        .current_dir(std::env::temp_dir());
+    c
+}
+
+/// An environment only Python has (`toy_envs:Corridor`, a `gymnasium.Env` registered
+/// nowhere, by its entry point): launch describes it with Python, the learner builds its run
+/// spec and bounds from that, two Python actors collect, and the Python evaluator plays the
+/// greedy evaluations over the evaluation services: solved by the same rule (100 greedy
+/// episodes and their confirmation at the threshold), nothing rejected, nothing left behind.
+#[test]
+fn launch_trains_an_environment_only_python_has() {
+    let dir = TempDir::new("py-only");
+    let run_name = unique_run("pyonly");
+    let out = run(
+        &mut launch_python_env(
+            &dir,
+            &run_name,
+            "toy_envs:Corridor",
+            &["--actors", "2", "--reward-threshold", "0.95"],
+        ),
+        TRAIN_TIMEOUT,
+    );
+    assert_eq!(out.code(), Some(0), "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout
+            .contains("toy_envs:Corridor is a Python environment"),
+        "{}",
+        out.stdout
+    );
+    let s = summary(dir.path());
+    assert_eq!(s["solved"], true, "{s}");
+    // Corridor's best return is 0.96-0.98 (start cell 0-2): 0.95 needs the shortest walk
+    // nearly always.
+    assert!(s["eval_mean_return"].as_f64().unwrap() >= 0.95, "{s}");
+    assert_eq!(s["rejected_rollouts"], 0, "{s}");
+    let described: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("env.json")).unwrap())
+            .unwrap();
+    assert_eq!(described["env_id"], "toy_envs:Corridor");
+    assert_eq!(described["max_episode_steps"], 50);
+    // The evaluations were the evaluator's: a policy that never reaches the end would
+    // return -0.5, so a recorded greedy mean >= 0.95 came from played episodes.
+    let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "test_episodes").unwrap();
+    assert!(
+        metrics
+            .lines()
+            .skip(1)
+            .any(|l| l.split(',').nth(col) == Some("100")),
+        "{metrics}"
+    );
+    assert_no_leftovers(&run_name);
+}
+
+/// A Python actor SIGKILLed mid-run is restarted by launch and the run goes on: in
+/// synchronous mode every update needs both actors' rollouts, so reaching the update budget
+/// means the restarted actor 0 delivered.
+#[test]
+fn launch_restarts_a_killed_python_actor() {
+    let dir = TempDir::new("py-kill");
+    let run_name = unique_run("pykill");
+    let child = spawn(&mut launch_python_env(
+        &dir,
+        &run_name,
+        "toy_envs:Corridor",
+        &[
+            "--actors",
+            "2",
+            "--reward-threshold",
+            "5",
+            "--synchronous",
+            "true",
+            "--max-policy-lag",
+            "0",
+            "--max-updates",
+            "30",
+        ],
+    ));
+    let launch_pid = child.id();
+    let metrics = dir.path().join("metrics.csv");
+    wait_until("the first update", Duration::from_secs(60), || {
+        std::fs::read_to_string(&metrics).is_ok_and(|m| m.lines().count() >= 2)
+    });
+    let cmdline = |pid: u32| {
+        std::fs::read(format!("/proc/{pid}/cmdline"))
+            .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
+            .unwrap_or_default()
+    };
+    let actor0 = children_of(launch_pid)
+        .into_iter()
+        .map(|(pid, _)| pid)
+        .find(|&pid| {
+            let cmd = cmdline(pid);
+            cmd.contains("proxima_actor")
+                && !cmd.contains("--evaluator")
+                && cmd.contains("--actor-id 0")
+        })
+        .expect("launch's Python actor 0");
+    kill(actor0, libc::SIGKILL);
+    let out = wait_with_timeout(child, TRAIN_TIMEOUT);
+    assert_eq!(out.code(), Some(3), "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stderr
+            .contains("launch: actor 0 ended (signal 9); restarting it"),
+        "{}",
+        out.stderr
+    );
+    let s = summary(dir.path());
+    assert_eq!(s["updates"], 30, "{s}");
+    assert!(
+        s["rejections"]
+            .as_object()
+            .is_none_or(|r| r.keys().all(|k| k == "wrong_learner_incarnation")),
+        "{s}"
+    );
+    assert_no_leftovers(&run_name);
+}
+
+/// An environment that raises ends its Python actor, and launch's message carries the
+/// Python traceback's last line; with no restarts allowed launch gives up on the run (exit
+/// 1) instead of hanging.
+#[test]
+fn a_raising_python_environment_ends_the_run_with_its_traceback() {
+    let dir = TempDir::new("py-raise");
+    let run_name = unique_run("pyraise");
+    let out = run(
+        &mut launch_python_env(
+            &dir,
+            &run_name,
+            "toy_envs:Exploding",
+            &[
+                "--actors",
+                "1",
+                "--reward-threshold",
+                "0.9",
+                "--max-actor-restarts",
+                "0",
+            ],
+        ),
+        TRAIN_TIMEOUT,
+    );
+    assert_eq!(out.code(), Some(1), "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stderr.contains("Traceback (most recent call last)"),
+        "{}",
+        out.stderr
+    );
+    let want = "launch: actor 0 failed 1 times (last: exit code 1: actor 0: error: environment \
+                toy_envs:Exploding raised RuntimeError: the simulator exploded); giving up on the run";
+    assert!(out.stderr.contains(want), "{}", out.stderr);
+    assert_no_leftovers(&run_name);
+}
+
+/// Rollouts of a Python environment that breaks its own declared bounds are rejected by the
+/// learner's validation against the bounds Python described (observations in [0, 1]; this
+/// one sends 2.0): nothing is trained on and the time budget ends the run.
+#[test]
+fn rollouts_outside_a_python_environments_bounds_are_rejected() {
+    let dir = TempDir::new("py-bounds");
+    let run_name = unique_run("pybounds");
+    let out = run(
+        &mut launch_python_env(
+            &dir,
+            &run_name,
+            "toy_envs:Escaping",
+            &[
+                "--actors",
+                "1",
+                "--reward-threshold",
+                "0.9",
+                "--max-seconds",
+                "3",
+            ],
+        ),
+        TRAIN_TIMEOUT,
+    );
+    assert_eq!(out.code(), Some(3), "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stderr.contains("observation_out_of_range"),
+        "{}",
+        out.stderr
+    );
+    let s = summary(dir.path());
+    assert_eq!(s["updates"], 0, "{s}");
+    assert!(s["rejected_rollouts"].as_u64().unwrap() > 0, "{s}");
+    let rejections = s["rejections"].as_object().cloned().unwrap_or_default();
+    assert!(
+        rejections.keys().all(|k| k == "observation_out_of_range"),
+        "{s}"
+    );
+    assert_no_leftovers(&run_name);
+}
+
+/// An env_id neither proxima nor Python knows is a bad argument with Python's reason, and
+/// nothing is started.
+#[test]
+fn launch_refuses_an_environment_python_cannot_make() {
+    let dir = TempDir::new("py-nope");
+    let run_name = unique_run("pynope");
+    let out = run(
+        &mut launch_python_env(&dir, &run_name, "no_such_module:Env", &[]),
+        Duration::from_secs(60),
+    );
+    assert_eq!(out.code(), Some(2), "{}\n{}", out.stdout, out.stderr);
+    let line = out.stderr.trim();
+    assert!(
+        line.starts_with("launch: error: env_id 'no_such_module:Env' is neither")
+            && line.contains("ModuleNotFoundError")
+            && line.lines().count() == 1,
+        "{line}"
+    );
+    assert!(!dir.path().join("config.toml").exists());
+}
