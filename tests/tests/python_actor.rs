@@ -1119,3 +1119,34 @@ fn launch_refuses_an_environment_python_cannot_make() {
     );
     assert!(!dir.path().join("config.toml").exists());
 }
+
+/// README "Python environments": the example `gymnasium.Env` of examples/python-env/,
+/// registered nowhere, trains with the README's command (run from the repository's root).
+#[test]
+fn the_readme_python_environment_example_trains() {
+    let dir = TempDir::new("py-readme");
+    let run_name = unique_run("pyreadme");
+    let _ = python(); // the venv the README's first command makes
+    let out = run(
+        Command::new(bin("launch"))
+            .args([
+                "--env-id",
+                "grid_goal:GridGoal",
+                "--max-episode-steps",
+                "50",
+            ])
+            .args(["--reward-threshold", "0.9", "--actors", "2", "--quiet"])
+            .args(["--run", &run_name])
+            .arg("--run-dir")
+            .arg(dir.path())
+            .env("PYTHONPATH", "examples/python-env")
+            .current_dir(workspace_root()),
+        TRAIN_TIMEOUT,
+    );
+    assert_eq!(out.code(), Some(0), "{}\n{}", out.stdout, out.stderr);
+    let s = summary(dir.path());
+    assert_eq!(s["solved"], true, "{s}");
+    assert!(s["eval_mean_return"].as_f64().unwrap() >= 0.9, "{s}");
+    assert_eq!(s["rejected_rollouts"], 0, "{s}");
+    assert_no_leftovers(&run_name);
+}
