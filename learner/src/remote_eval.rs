@@ -112,6 +112,10 @@ impl RemoteEvaluator {
 
     /// The finished evaluation, if it is finished (never blocks).
     pub fn try_result(&mut self) -> Result<Option<EvalDone>, ProtocolError> {
+        if self.current.is_some() {
+            // An evaluator that (re)started after the request gets it now.
+            self.requests.republish()?;
+        }
         self.take_results()?;
         self.judge()
     }
@@ -129,6 +133,12 @@ impl RemoteEvaluator {
             self.ready.wait(Duration::from_millis(50))?;
         }
         Ok(None)
+    }
+
+    /// Waits up to `timeout` for the evaluator's next notification (a result), for a caller
+    /// that has more to do between results than [`Self::wait_result`] does.
+    pub fn wait_for_progress(&mut self, timeout: Duration) -> Result<(), ProtocolError> {
+        self.ready.wait(timeout).map(|_| ())
     }
 
     /// Files the episodes that arrived for the request under way (others: an earlier

@@ -80,7 +80,8 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
 }
 
 /// Who judges the snapshots: the in-process evaluation thread, or the evaluator process of an
-/// environment only Python has. The same three calls either way.
+/// environment only Python has. The same calls either way (waiting for a judgement is
+/// [`Learner::wait_for_judgement`], which keeps the run's services alive meanwhile).
 enum Evaluator {
     InThread(BackgroundEvaluator),
     Remote(RemoteEvaluator),
@@ -92,14 +93,6 @@ impl Evaluator {
         Ok(match self {
             Evaluator::InThread(bg) => bg.submit(job),
             Evaluator::Remote(r) => r.submit(job)?,
-        })
-    }
-
-    /// Waits for the judgement under way (`None`: none, or a stop was requested).
-    fn wait_result(&mut self) -> Result<Option<EvalDone>> {
-        Ok(match self {
-            Evaluator::InThread(bg) => bg.wait_result(),
-            Evaluator::Remote(r) => r.wait_result()?,
         })
     }
 
@@ -422,11 +415,7 @@ impl<'a> Learner<'a> {
 
     /// Re-sends the spec and weights for late joiners, and says when no actor sends.
     fn keep_actors_informed(&mut self) -> Result<()> {
-        if self.last_republish.elapsed() >= REPUBLISH_EVERY {
-            self.spec_pub.republish()?;
-            self.weights.publisher.republish()?;
-            self.last_republish = Instant::now();
-        }
+        self.republish_to_newcomers()?;
         if !self.told_waiting
             && self.last_rollout.elapsed() > TELL_WAITING_AFTER
             && !self.opts.quiet
@@ -436,6 +425,16 @@ impl<'a> Learner<'a> {
                 self.opts.run, self.opts.run
             );
             self.told_waiting = true;
+        }
+        Ok(())
+    }
+
+    /// The run spec and the newest weights for processes that came since the last time.
+    fn republish_to_newcomers(&mut self) -> Result<()> {
+        if self.last_republish.elapsed() >= REPUBLISH_EVERY {
+            self.spec_pub.republish()?;
+            self.weights.publisher.republish()?;
+            self.last_republish = Instant::now();
         }
         Ok(())
     }
@@ -485,13 +484,7 @@ impl<'a> Learner<'a> {
             // The previous snapshot's judgement first: training stays at most one update
             // ahead of it, so a run stops within one update of the snapshot that solved it,
             // and every due snapshot is judged.
-            if let Some(done) = self
-                .background
-                .as_mut()
-                .map(|bg| bg.wait_result())
-                .transpose()?
-                .flatten()
-            {
+            if let Some(done) = self.wait_for_judgement()? {
                 self.record_judgement(done)?;
             }
         }
@@ -508,16 +501,41 @@ impl<'a> Learner<'a> {
                 weights: self.weights.host_weights.clone(),
                 seed: eval_seed(self.cfg.seed, self.evals_started),
             })?;
+        }
+        if hand_over && self.background.is_some() {
             self.evals_started += 1;
             if self.cfg.synchronous {
                 // A synchronous run on a Python environment: judged before the next batch,
                 // so where it stops does not depend on timing.
-                if let Some(done) = bg.wait_result()? {
+                if let Some(done) = self.wait_for_judgement()? {
                     self.record_judgement(done)?;
                 }
             }
         }
         Ok(())
+    }
+
+    /// Waits for the judgement under way (`None`: none, or a stop was requested). An
+    /// evaluator process is waited for while the run spec and weights keep being republished:
+    /// iceoryx2 hands a service's history to a subscriber that came late only on the
+    /// publisher's next send or `update_connections`, so an evaluator (or actor) that starts
+    /// during the wait would otherwise never get its spec, and the judgement never come.
+    fn wait_for_judgement(&mut self) -> Result<Option<EvalDone>> {
+        loop {
+            let remote = match self.background.as_mut() {
+                None => return Ok(None),
+                Some(Evaluator::InThread(bg)) => return Ok(bg.wait_result()),
+                Some(Evaluator::Remote(r)) => r,
+            };
+            if !remote.is_busy() || shutdown::requested() {
+                return Ok(None);
+            }
+            if let Some(done) = remote.try_result()? {
+                return Ok(Some(done));
+            }
+            remote.wait_for_progress(Duration::from_millis(20))?;
+            self.republish_to_newcomers()?;
+        }
     }
 
     /// Records a finished background evaluation, if one is ready, against the update it

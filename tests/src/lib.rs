@@ -194,6 +194,34 @@ pub fn kill(pid: u32, sig: i32) {
     }
 }
 
+/// Waits until `cond` holds while `child` runs, polling every 10 ms; after `timeout`, or
+/// when the child exits first, stops it and panics with `what` and everything it printed.
+pub fn wait_for_child_until(
+    what: &str,
+    child: &mut Option<Child>,
+    timeout: Duration,
+    mut cond: impl FnMut() -> bool,
+) {
+    let start = Instant::now();
+    while !cond() {
+        let exited = child
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_some());
+        if exited || start.elapsed() >= timeout {
+            let c = child.take().expect("the child");
+            kill(c.id(), libc::SIGINT);
+            let out = wait_with_timeout(c, Duration::from_secs(10));
+            panic!(
+                "{} waiting for {what}; its output:\n{}\n{}",
+                if exited { "the process exited" } else { "timed out" },
+                out.stdout,
+                out.stderr
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// Waits until `cond` holds, polling every 10 ms; panics with `what` after `timeout`.
 pub fn wait_until(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
     let start = Instant::now();

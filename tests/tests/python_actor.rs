@@ -1019,7 +1019,7 @@ fn launch_trains_an_environment_only_python_has() {
 fn launch_restarts_a_killed_python_actor() {
     let dir = TempDir::new("py-kill");
     let run_name = unique_run("pykill");
-    let child = spawn(&mut launch_python_env(
+    let mut child = Some(spawn(&mut launch_python_env(
         &dir,
         &run_name,
         "toy_envs:Corridor",
@@ -1035,12 +1035,13 @@ fn launch_restarts_a_killed_python_actor() {
             "--max-updates",
             "30",
         ],
-    ));
-    let launch_pid = child.id();
+    )));
+    let launch_pid = child.as_ref().unwrap().id();
     let metrics = dir.path().join("metrics.csv");
-    wait_until("the first update", Duration::from_secs(60), || {
+    wait_for_child_until("the first update", &mut child, Duration::from_secs(60), || {
         std::fs::read_to_string(&metrics).is_ok_and(|m| m.lines().count() >= 2)
     });
+    let child = child.unwrap();
     let cmdline = |pid: u32| {
         std::fs::read(format!("/proc/{pid}/cmdline"))
             .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))

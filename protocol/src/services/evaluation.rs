@@ -13,6 +13,7 @@
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{ipc, AllocationStrategy, PortFactory};
 
 use super::{
@@ -34,6 +35,8 @@ pub struct EvalRequestPublisher {
     service: EvalRequestsService,
     notifier: Notifier<ipc::Service>,
     _ready: EventService,
+    /// Subscriber count at the last send or republish (to notice evaluators that came since).
+    known_evaluators: usize,
 }
 
 impl EvalRequestPublisher {
@@ -66,6 +69,36 @@ impl EvalRequestPublisher {
             service,
             notifier,
             _ready: ready,
+            known_evaluators: 0,
+        })
+    }
+
+    /// Delivers the newest request to evaluators that connected since it was sent, and wakes
+    /// them: iceoryx2 hands a service's history to a new subscriber only on the publisher's
+    /// next send or `update_connections`, so an evaluator that starts after the request would
+    /// otherwise never see it (and the learner would wait for a judgement that never comes).
+    pub fn republish(&mut self) -> Result<(), ProtocolError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| ProtocolError::Send {
+                run: self.run.clone(),
+                service: names::EVAL_REQUESTS,
+                detail: format!("update_connections: {e:?}"),
+            })?;
+        let evaluators = self.evaluators();
+        let grew = evaluators > self.known_evaluators;
+        self.known_evaluators = evaluators;
+        if grew {
+            self.notify()?;
+        }
+        Ok(())
+    }
+
+    fn notify(&self) -> Result<(), ProtocolError> {
+        self.notifier.notify().map(|_| ()).map_err(|e| ProtocolError::Event {
+            run: self.run.clone(),
+            service: names::WEIGHTS_READY,
+            detail: format!("notify: {e:?}"),
         })
     }
 
@@ -108,11 +141,8 @@ impl EvalRequestPublisher {
             .write_from_slice(weights)
             .send()
             .map_err(|e| send_err(format!("{e:?}")))?;
-        self.notifier.notify().map_err(|e| ProtocolError::Event {
-            run: self.run.clone(),
-            service: names::WEIGHTS_READY,
-            detail: format!("notify: {e:?}"),
-        })?;
+        self.known_evaluators = self.evaluators();
+        self.notify()?;
         Ok(request_id)
     }
 
