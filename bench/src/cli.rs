@@ -13,6 +13,9 @@ pub enum Section {
     Actor,
     /// Samples/s through the PPO update, proxima beside a plain tch reference.
     Learner,
+    /// The FLOP floor of a gradient step (its matmuls alone, bare) against the learner's
+    /// samples/s, minibatches 64-4096, and a profile of one step.
+    Floor,
     /// Rollout and weights latency and bandwidth over iceoryx2.
     Transport,
     /// The same through the bridge (iceoryx2's Zenoh tunnel) between two domains standing for
@@ -29,10 +32,11 @@ pub enum Section {
 
 impl Section {
     /// Every section, in the order they run and print.
-    pub const ALL: [Section; 7] = [
+    pub const ALL: [Section; 8] = [
         Section::Time,
         Section::Actor,
         Section::Learner,
+        Section::Floor,
         Section::Transport,
         Section::Tunnel,
         Section::Peers,

@@ -130,6 +130,39 @@ pub fn measure(
     Ok((p_rates, r_rates))
 }
 
+/// Per-repeat samples/s of proxima's update alone, for one minibatch size.
+pub fn measure_proxima(
+    minibatch: usize,
+    samples: usize,
+    epochs: u32,
+    repeats: usize,
+    seconds: f64,
+) -> Result<Vec<f64>> {
+    let cfg = bench_config(minibatch, samples, epochs);
+    tch::manual_seed(1);
+    let policy = Policy::new(
+        &cfg.policy_arch(
+            OBS_DIM,
+            proxima_policy::ActionDistribution::Categorical {
+                num_actions: NUM_ACTIONS,
+            },
+        ),
+        Device::Cpu,
+    )?;
+    let batch = synthetic_batch(&policy, samples, 2);
+    let mut proxima = PpoUpdater::new(policy, &cfg);
+    let lr = cfg.learning_rate;
+    let per_update = (epochs as usize * samples) as f64;
+    proxima.update(&batch, &cfg, lr);
+    Ok((0..repeats)
+        .map(|_| {
+            timed(seconds, per_update, || {
+                proxima.update(&batch, &cfg, lr);
+            })
+        })
+        .collect())
+}
+
 /// Runs every minibatch size and returns the rows.
 pub fn run(opts: &LearnerBenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
     let mut rows = Vec::new();

@@ -10,6 +10,8 @@
 //!   processes at once.
 //! - [`learner`]: samples/s through `PpoUpdater::update` per minibatch size, beside
 //!   [`reference`].
+//! - [`floor`]: the FLOP floor of a gradient step (its matmuls alone, bare libtorch calls)
+//!   against the learner's samples/s per minibatch size, and a profile of one step.
 //! - [`reference`]: [`reference::ReferencePpo`], the same PPO update written with tch's
 //!   `nn::Linear`, `nn::Adam` and `clip_grad_norm` (what the learner benchmark compares to).
 //! - [`transport`]: rollout publish-to-receive latency and bandwidth, weights broadcast
@@ -31,6 +33,7 @@
 
 pub mod actor;
 pub mod cli;
+pub mod floor;
 pub mod learner;
 pub mod machine;
 pub mod peers;
@@ -195,6 +198,31 @@ pub fn run(cli: Cli) -> Result<()> {
                      epochs × samples / s; reference = the same update with tch nn::Linear + nn::Adam + clip_grad_norm \
                      (bench/src/reference.rs), alternating order, ratio = median of per-repeat ratios.",
                     opts.samples, opts.epochs
+                ));
+            }
+            Section::Floor => {
+                let opts = floor::FloorOptions {
+                    minibatches: if cli.quick {
+                        vec![128]
+                    } else {
+                        vec![64, 128, 256, 512, 1024, 2048, 4096]
+                    },
+                    samples: if cli.quick { 256 } else { 4096 },
+                    epochs: 4,
+                    repeats,
+                    seconds,
+                };
+                rows.extend(floor::run(&opts, &progress)?);
+                notes.push(format!(
+                    "floor: the fast preset's matmuls of one gradient step (per linear layer x·Wᵀ, dyᵀ·x and, past the first \
+                     layer, dy·W: 16 calls) as bare libtorch mm_out into buffers made beforehand, {} libtorch thread(s); \
+                     floor samples/s = minibatch / seconds per floor step; learner = PpoUpdater::update on {} samples, {} \
+                     epochs (as the learner section); the two alternate repeat by repeat, ratio = median of per-repeat \
+                     ratios; profile rows: AnalyticGrad::loss_and_grad alone and clip_grad_norm + FlatAdam::step alone on \
+                     one minibatch.",
+                    cli.torch_threads.max(1),
+                    opts.samples,
+                    opts.epochs
                 ));
             }
             Section::Transport => {
