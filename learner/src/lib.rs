@@ -18,6 +18,8 @@
 //!   return (where the configuration asks for it).
 //! - [`analytic`]: the PPO loss's gradient in closed form (no autograd), the fast path of
 //!   every network without dropout.
+//! - [`fused`]: the closed form with actor and critic side by side in batched matmuls, the
+//!   loss and Adam as loops: the CPU fast path of separate networks.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update, with
 //!   the autograd gradient as the specification.
 //! - [`evaluate`]: greedy evaluation over fresh episodes, its confirmation; the solved criteria.
@@ -43,6 +45,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod distribution;
 pub mod evaluate;
+pub mod fused;
 pub mod in_process;
 pub mod loss;
 pub mod network;

@@ -4,6 +4,7 @@ use crate::analytic::{self, AnalyticGrad, Minibatch, Term};
 use crate::batch::Batch;
 use crate::config::{AdvantageNorm, PpoConfig};
 use crate::distribution;
+use crate::fused::FusedStep;
 use crate::loss;
 use crate::network::Policy;
 use crate::optim::{clip_grad_norm, flat_grad, FlatAdam};
@@ -62,6 +63,9 @@ pub struct PpoUpdater {
     /// The closed-form gradient ([`crate::analytic`]) where it covers the network; autograd
     /// otherwise.
     analytic: Option<AnalyticGrad>,
+    /// The closed form with actor and critic fused and the optimizer as loops
+    /// ([`crate::fused`]) where it covers the network; it then replaces `analytic`.
+    fused: Option<FusedStep>,
     /// The statistics rewards are scaled by, when the configuration normalises rewards.
     pub reward_scaler: Option<RewardScaler>,
 }
@@ -70,12 +74,15 @@ impl PpoUpdater {
     pub fn new(policy: Policy, cfg: &PpoConfig) -> Self {
         let adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
         let rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_0f_u64.rotate_left(17));
-        let analytic = AnalyticGrad::supports(&policy).then(|| AnalyticGrad::new(&policy));
+        let fused = FusedStep::supports(&policy).then(|| FusedStep::new(&policy));
+        let analytic = (fused.is_none() && AnalyticGrad::supports(&policy))
+            .then(|| AnalyticGrad::new(&policy));
         Self {
             policy,
             adam,
             rng,
             analytic,
+            fused,
             reward_scaler: cfg.normalize_rewards.then(RewardScaler::default),
         }
     }
@@ -84,12 +91,61 @@ impl PpoUpdater {
     /// the closed form is tested against).
     pub fn with_autograd(mut self) -> Self {
         self.analytic = None;
+        self.fused = None;
+        self
+    }
+
+    /// The same updater with the unfused closed form ([`crate::analytic`], one libtorch
+    /// call per operation, the libtorch Adam) where the fused step would cover the network:
+    /// what the fused step is measured and tested against.
+    pub fn without_fusion(mut self) -> Self {
+        if self.fused.take().is_some() {
+            self.analytic = Some(AnalyticGrad::new(&self.policy));
+        }
         self
     }
 
     /// Whether gradients are taken in closed form rather than by autograd.
     pub fn uses_analytic_gradient(&self) -> bool {
-        self.analytic.is_some()
+        self.analytic.is_some() || self.fused.is_some()
+    }
+
+    /// Whether gradient steps are the fused ones of [`crate::fused`].
+    pub fn uses_fused_step(&self) -> bool {
+        self.fused.is_some()
+    }
+
+    /// One gradient step on `minibatch`: the loss's gradient, clipping, and (when the
+    /// gradient norm is finite) Adam at `lr`. Returns the norm before clipping and the loss
+    /// terms when `measure`.
+    fn gradient_step(
+        &mut self,
+        minibatch: &Minibatch,
+        cfg: &PpoConfig,
+        measure: bool,
+        lr: f64,
+    ) -> (f64, Option<Tensor>) {
+        if let Some(fused) = &mut self.fused {
+            let terms = fused.loss_and_grad(minibatch, cfg, measure, self.policy.flat());
+            let norm =
+                fused.clip_and_adam(&mut self.adam, self.policy.flat(), cfg.max_grad_norm, lr);
+            return (norm, terms);
+        }
+        let (grad, terms) = match &mut self.analytic {
+            Some(analytic) => analytic.loss_and_grad(minibatch, cfg, measure),
+            None => autograd_loss_and_grad(&self.policy, minibatch, cfg, measure),
+        };
+        let norm = if cfg.max_grad_norm > 0.0 {
+            clip_grad_norm(&grad, cfg.max_grad_norm)
+        } else {
+            grad.norm().double_value(&[])
+        };
+        // A gradient that is not finite (an absurd value that got past validation, an
+        // overflow) would poison every weight through Adam's moments: no step.
+        if norm.is_finite() {
+            self.adam.step(self.policy.flat(), &grad, lr);
+        }
+        (norm, terms)
     }
 
     /// Runs the epochs of one update on `batch` at learning rate `lr`.
@@ -101,6 +157,10 @@ impl PpoUpdater {
             advantages = normalized(&advantages);
         }
         let dist = self.policy.arch().action;
+        if let Some(fused) = &mut self.fused {
+            // The parameters may have changed since the last update (a load, a resume).
+            fused.load_weights(self.policy.flat());
+        }
         let mut order: Vec<i64> = (0..n as i64).collect();
         // Sums over gradient steps of [policy loss, value loss, entropy, approx KL, clip fraction].
         let mut sums = Tensor::zeros([Term::COUNT as i64], (Kind::Float, self.policy.device()));
@@ -175,18 +235,9 @@ impl PpoUpdater {
                 {
                     minibatch.advantages = normalized(&minibatch.advantages);
                 }
-                let (grad, terms) = match &mut self.analytic {
-                    Some(analytic) => analytic.loss_and_grad(&minibatch, cfg, measure),
-                    None => autograd_loss_and_grad(&self.policy, &minibatch, cfg, measure),
-                };
-                // A gradient that is not finite (an absurd value that got past validation,
-                // an overflow) would poison every weight through Adam's moments: the step
-                // is skipped and counted instead, and the update goes on.
-                let norm = if cfg.max_grad_norm > 0.0 {
-                    clip_grad_norm(&grad, cfg.max_grad_norm)
-                } else {
-                    grad.norm().double_value(&[])
-                };
+                let (norm, terms) = self.gradient_step(&minibatch, cfg, measure, lr);
+                // A step whose gradient was not finite was not taken: it is counted, and
+                // the update goes on.
                 if !norm.is_finite() {
                     skipped += 1;
                     steps += 1;
@@ -194,7 +245,6 @@ impl PpoUpdater {
                     continue;
                 }
                 grad_norm_sum += norm;
-                self.adam.step(self.policy.flat(), &grad, lr);
                 if let Some(terms) = terms {
                     if cfg.target_kl > 0.0 {
                         epoch_kl += terms.double_value(&[Term::ApproxKl as i64]);
