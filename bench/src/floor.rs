@@ -18,6 +18,7 @@ use crate::report::Row;
 use crate::stats;
 use anyhow::Result;
 use proxima_learner::analytic::{AnalyticGrad, Minibatch};
+use proxima_learner::fused::FusedStep;
 use proxima_learner::optim::{clip_grad_norm, FlatAdam};
 use proxima_learner::Policy;
 use proxima_policy::{ActionDistribution, PolicyArch};
@@ -130,9 +131,9 @@ pub fn floor_seconds(b: usize, repeats: usize, seconds: f64) -> Vec<f64> {
         .collect()
 }
 
-/// Seconds of proxima's closed-form loss and gradient, and of clipping plus Adam, for one
-/// minibatch of `b`, per repeat.
-fn profile_step(b: usize, repeats: usize, seconds: f64) -> Result<(Vec<f64>, Vec<f64>)> {
+/// Seconds per repeat, for one minibatch of `b`: the unfused closed-form loss and gradient,
+/// its clipping plus Adam, and the same two of the fused step.
+fn profile_step(b: usize, repeats: usize, seconds: f64) -> Result<[Vec<f64>; 4]> {
     let cfg = bench_config(b, b, 1);
     tch::manual_seed(1);
     let policy = Policy::new(&arch(), Device::Cpu)?;
@@ -152,10 +153,23 @@ fn profile_step(b: usize, repeats: usize, seconds: f64) -> Result<(Vec<f64>, Vec
         old_values: batch.values,
     };
     let mut analytic = AnalyticGrad::new(&policy);
+    let mut fused = FusedStep::new(&policy);
+    let mut fused_adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
+    let mb_fused = Minibatch {
+        actions_onehot: None,
+        obs: mb.obs.shallow_clone(),
+        actions: mb.actions.shallow_clone(),
+        behavior_log_probs: mb.behavior_log_probs.shallow_clone(),
+        advantages: mb.advantages.shallow_clone(),
+        returns: mb.returns.shallow_clone(),
+        old_values: mb.old_values.shallow_clone(),
+    };
+    fused.loss_and_grad(&mb_fused, &cfg, false, policy.flat());
     let mut adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
     let (grad, _) = analytic.loss_and_grad(&mb, &cfg, false);
     let grad = grad.copy();
-    let (mut loss, mut optim) = (Vec::new(), Vec::new());
+    let [mut loss, mut optim, mut fused_loss, mut fused_optim] =
+        std::array::from_fn(|_| Vec::new());
     for _ in 0..repeats {
         loss.push(per_call(seconds, || {
             let _ = analytic.loss_and_grad(&mb, &cfg, false);
@@ -165,8 +179,14 @@ fn profile_step(b: usize, repeats: usize, seconds: f64) -> Result<(Vec<f64>, Vec
             clip_grad_norm(&grad, cfg.max_grad_norm);
             adam.step(policy.flat(), &grad, 1e-9);
         }));
+        fused_loss.push(per_call(seconds, || {
+            fused.loss_and_grad(&mb_fused, &cfg, false, policy.flat());
+        }));
+        fused_optim.push(per_call(seconds, || {
+            fused.clip_and_adam(&mut fused_adam, policy.flat(), cfg.max_grad_norm, 1e-9);
+        }));
     }
-    Ok((loss, optim))
+    Ok([loss, optim, fused_loss, fused_optim])
 }
 
 /// Runs every minibatch size and returns the rows.
@@ -198,7 +218,7 @@ pub fn run(opts: &FloorOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
             learner_rates.push(learner);
             fractions.push(learner / floor);
         }
-        let (loss, optim) = profile_step(mb, opts.repeats, opts.seconds)?;
+        let [loss, optim, fused_loss, fused_optim] = profile_step(mb, opts.repeats, opts.seconds)?;
         let floor_us: Vec<f64> = floor_rates.iter().map(|r| mb as f64 / r * 1e6).collect();
         let step_us: Vec<f64> = learner_rates.iter().map(|r| mb as f64 / r * 1e6).collect();
         progress(&format!(
@@ -255,16 +275,30 @@ pub fn run(opts: &FloorOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
         rows.push(Row::from_samples(
             SECTION,
             &case,
-            "  of it: closed-form loss + gradient",
+            "  unfused: closed-form loss + gradient",
             "µs",
             us(loss),
         ));
         rows.push(Row::from_samples(
             SECTION,
             &case,
-            "  of it: clip + Adam",
+            "  unfused: clip + Adam (libtorch)",
             "µs",
             us(optim),
+        ));
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "  fused: loss + gradient (10 libtorch calls)",
+            "µs",
+            us(fused_loss),
+        ));
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "  fused: clip + Adam (loops)",
+            "µs",
+            us(fused_optim),
         ));
     }
     Ok(rows)

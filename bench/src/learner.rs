@@ -82,14 +82,15 @@ fn timed(seconds: f64, samples_per_update: f64, mut update: impl FnMut()) -> f64
     updates as f64 * samples_per_update / start.elapsed().as_secs_f64()
 }
 
-/// Per-repeat samples/s of proxima and of the reference, for one minibatch size.
+/// Per-repeat samples/s of proxima, of proxima without the fused step (the unfused closed
+/// form, [`PpoUpdater::without_fusion`]) and of the reference, for one minibatch size.
 pub fn measure(
     minibatch: usize,
     samples: usize,
     epochs: u32,
     repeats: usize,
     seconds: f64,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
     let cfg = bench_config(minibatch, samples, epochs);
     tch::manual_seed(1);
     let policy = Policy::new(
@@ -102,32 +103,38 @@ pub fn measure(
         Device::Cpu,
     )?;
     let batch = synthetic_batch(&policy, samples, 2);
+    let mut twin = Policy::new(policy.arch(), Device::Cpu)?;
+    twin.load_flat(&policy.to_flat_vec()?)?;
     let mut proxima = PpoUpdater::new(policy, &cfg);
+    let mut unfused = PpoUpdater::new(twin, &cfg).without_fusion();
     let mut reference = ReferencePpo::new(&cfg, OBS_DIM, NUM_ACTIONS)?;
     let lr = cfg.learning_rate;
     let per_update = (epochs as usize * samples) as f64;
     // Warm-up, and the check that both take the same number of gradient steps.
     let p_steps = proxima.update(&batch, &cfg, lr).gradient_steps;
     let r_steps = reference.update(&batch, &cfg, lr);
+    unfused.update(&batch, &cfg, lr);
     if p_steps != r_steps {
         bail!("proxima took {p_steps} gradient steps per update, the reference {r_steps}");
     }
-    let (mut p_rates, mut r_rates) = (Vec::new(), Vec::new());
+    let (mut p_rates, mut u_rates, mut r_rates) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..repeats {
-        // Alternate which goes first, so a slow phase of the machine hits both alike.
-        for turn in [k % 2, 1 - k % 2] {
-            if turn == 0 {
-                p_rates.push(timed(seconds, per_update, || {
+        // Rotate which goes first, so a slow phase of the machine hits all alike.
+        for turn in [k % 3, (k + 1) % 3, (k + 2) % 3] {
+            match turn {
+                0 => p_rates.push(timed(seconds, per_update, || {
                     proxima.update(&batch, &cfg, lr);
-                }));
-            } else {
-                r_rates.push(timed(seconds, per_update, || {
+                })),
+                1 => u_rates.push(timed(seconds, per_update, || {
+                    unfused.update(&batch, &cfg, lr);
+                })),
+                _ => r_rates.push(timed(seconds, per_update, || {
                     reference.update(&batch, &cfg, lr);
-                }));
+                })),
             }
         }
     }
-    Ok((p_rates, r_rates))
+    Ok((p_rates, u_rates, r_rates))
 }
 
 /// Per-repeat samples/s of proxima's update alone, for one minibatch size.
@@ -167,8 +174,9 @@ pub fn measure_proxima(
 pub fn run(opts: &LearnerBenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for &mb in &opts.minibatches {
-        let (p, r) = measure(mb, opts.samples, opts.epochs, opts.repeats, opts.seconds)?;
+        let (p, u, r) = measure(mb, opts.samples, opts.epochs, opts.repeats, opts.seconds)?;
         let ratios: Vec<f64> = p.iter().zip(&r).map(|(a, b)| a / b).collect();
+        let fusion: Vec<f64> = p.iter().zip(&u).map(|(a, b)| a / b).collect();
         let case = format!("minibatch {mb}");
         progress(&format!(
             "learner: {case}: proxima {:.0}, reference {:.0} samples/s",
@@ -176,6 +184,13 @@ pub fn run(opts: &LearnerBenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<Ro
             stats::median(&r)
         ));
         rows.push(Row::from_samples(SECTION, &case, "proxima", "samples/s", p));
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "proxima unfused (closed form, libtorch Adam)",
+            "samples/s",
+            u,
+        ));
         rows.push(Row::from_samples(
             SECTION,
             &case,
@@ -189,6 +204,13 @@ pub fn run(opts: &LearnerBenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<Ro
             "proxima / reference",
             "ratio",
             ratios,
+        ));
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "proxima / unfused",
+            "ratio",
+            fusion,
         ));
     }
     Ok(rows)

@@ -195,8 +195,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 rows.extend(learner::run(&opts, &progress)?);
                 notes.push(format!(
                     "learner: PpoUpdater::update on a synthetic batch of {} samples, {} epochs, fast preset; samples/s = \
-                     epochs × samples / s; reference = the same update with tch nn::Linear + nn::Adam + clip_grad_norm \
-                     (bench/src/reference.rs), alternating order, ratio = median of per-repeat ratios.",
+                     epochs × samples / s; unfused = the same updater with PpoUpdater::without_fusion (the closed form as one \
+                     libtorch call per operation, the libtorch Adam: the learner before the fused step); reference = the same \
+                     update with tch nn::Linear + nn::Adam + clip_grad_norm (bench/src/reference.rs), rotating order, ratio = median of per-repeat ratios.",
                     opts.samples, opts.epochs
                 ));
             }
@@ -218,8 +219,8 @@ pub fn run(cli: Cli) -> Result<()> {
                      layer, dy·W: 16 calls) as bare libtorch mm_out into buffers made beforehand, {} libtorch thread(s); \
                      floor samples/s = minibatch / seconds per floor step; learner = PpoUpdater::update on {} samples, {} \
                      epochs (as the learner section); the two alternate repeat by repeat, ratio = median of per-repeat \
-                     ratios; profile rows: AnalyticGrad::loss_and_grad alone and clip_grad_norm + FlatAdam::step alone on \
-                     one minibatch.",
+                     ratios; profile rows: one minibatch through FusedStep::loss_and_grad alone and FusedStep::clip_and_adam alone \
+                     (the fused step), AnalyticGrad::loss_and_grad alone and clip_grad_norm + FlatAdam::step alone (unfused).",
                     cli.torch_threads.max(1),
                     opts.samples,
                     opts.epochs
