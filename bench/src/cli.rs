@@ -16,6 +16,9 @@ pub enum Section {
     /// The FLOP floor of a gradient step (its matmuls alone, bare) against the learner's
     /// samples/s, minibatches 64-4096, and a profile of one step.
     Floor,
+    /// Sustained env steps/s of `launch --actors 2` on a step budget with an unreachable
+    /// threshold, and where the learner's and the actors' time goes; only with --only sustained.
+    Sustained,
     /// Rollout and weights latency and bandwidth over iceoryx2.
     Transport,
     /// The same through the bridge (iceoryx2's Zenoh tunnel) between two domains standing for
@@ -32,11 +35,12 @@ pub enum Section {
 
 impl Section {
     /// Every section, in the order they run and print.
-    pub const ALL: [Section; 8] = [
+    pub const ALL: [Section; 9] = [
         Section::Time,
         Section::Actor,
         Section::Learner,
         Section::Floor,
+        Section::Sustained,
         Section::Transport,
         Section::Tunnel,
         Section::Peers,
@@ -90,6 +94,15 @@ pub struct Cli {
     /// Which Python references --peers runs, comma-separated
     #[arg(long, value_delimiter = ',', default_value = "tutorial,sb3,cleanrl")]
     pub peer_systems: Vec<String>,
+    /// Environments of the sustained section, comma-separated
+    #[arg(long, value_delimiter = ',', default_value = "CartPole-v1,Acrobot-v1")]
+    pub sustained_envs: Vec<String>,
+    /// The step budget of each sustained run
+    #[arg(long, default_value_t = 2_000_000)]
+    pub sustained_steps: u64,
+    /// Runs per environment of the sustained section (seeds 1..=N)
+    #[arg(long, default_value_t = 1)]
+    pub sustained_runs: u32,
     /// Tasks of the suite section, comma-separated
     #[arg(
         long,
@@ -134,7 +147,7 @@ impl Cli {
             .filter(|s| {
                 added(*s)
                     || if self.only.is_empty() {
-                        !matches!(s, Section::Peers | Section::Suite)
+                        !matches!(s, Section::Peers | Section::Suite | Section::Sustained)
                     } else {
                         self.only.contains(s)
                     }
@@ -210,11 +223,16 @@ mod tests {
     fn section_selection() {
         let default: Vec<Section> = Section::ALL
             .into_iter()
-            .filter(|s| !matches!(s, Peers | Suite))
+            .filter(|s| !matches!(s, Peers | Suite | Sustained))
             .collect();
         assert!(default.contains(&Time) && default.contains(&Transport));
         assert_eq!(sections(&[]), default);
-        assert_eq!(sections(&["--peers"]), Section::ALL.to_vec());
+        let all_but_sustained: Vec<Section> = Section::ALL
+            .into_iter()
+            .filter(|s| *s != Sustained)
+            .collect();
+        assert_eq!(sections(&["--peers"]), all_but_sustained);
+        assert_eq!(sections(&["--only", "sustained"]), vec![Sustained]);
         let mut with_suite = default.clone();
         with_suite.push(Suite);
         assert_eq!(sections(&["--suite-peers"]), with_suite);

@@ -24,6 +24,8 @@
 //! - [`suite`]: the classic-control suite (`--only suite`): `launch --actors 2 --env-id X`
 //!   per task over seeds, and with `--peers`/`--suite-peers` Stable-Baselines3 with
 //!   rl-zoo's settings beside it, to the same threshold; the ratios.
+//! - [`sustained`]: `launch --actors 2` on a step budget it cannot end before: env steps/s
+//!   over the run and where the learner's and the actors' time goes (`--only sustained`).
 //! - [`report`]: [`report::Row`] and [`report::Report`], the one table as text and JSON.
 //! - [`machine`]: [`machine::Machine`], the machine line (nproc, CPU model, memory, kernel).
 //! - [`stats`]: median, percentiles, and CLOCK_MONOTONIC shared by all benchmark processes.
@@ -41,6 +43,7 @@ pub mod reference;
 pub mod report;
 pub mod stats;
 pub mod suite;
+pub mod sustained;
 pub mod time_to_solved;
 pub mod transport;
 pub mod tunnel;
@@ -224,6 +227,37 @@ pub fn run(cli: Cli) -> Result<()> {
                     cli.torch_threads.max(1),
                     opts.samples,
                     opts.epochs
+                ));
+            }
+            Section::Sustained => {
+                let opts = sustained::SustainedOptions {
+                    launch: match &cli.launch {
+                        Some(p) => p.clone(),
+                        None => sibling("launch")?,
+                    },
+                    envs: cli.sustained_envs.clone(),
+                    runs: cli.sustained_runs.max(1),
+                    max_env_steps: if cli.quick {
+                        20_000
+                    } else {
+                        cli.sustained_steps
+                    },
+                    actors: 2,
+                    work_dir: std::env::temp_dir()
+                        .join(format!("proxima-bench-sustained-{}", std::process::id())),
+                    run_timeout: Duration::from_secs(600),
+                };
+                rows.extend(sustained::run(&opts, &progress)?);
+                notes.push(format!(
+                    "sustained: `launch --actors 2 --quiet --seed S --run-dir <tmp> --env-id X --max-env-steps {} \
+                     --reward-threshold 1e9` (fast preset and the task's settings; the threshold cannot be reached, \
+                     so the run uses its whole budget) for S = 1..{}; env steps/s = summary.json env_steps_run / \
+                     wall_seconds (learner clock) or / command seconds; learner fractions = summary.json timings / \
+                     wall_seconds (rest = waiting for rollouts or for the background evaluator, receiving, validating, \
+                     logging); background evaluator = learner process CPU − its main thread's, over wall_seconds; actors \
+                     on a core = (CPU of every process launch started − the learner's) / (2 × wall_seconds); policy lag = \
+                     mean of metrics.csv's policy_lag.",
+                    opts.max_env_steps, opts.runs
                 ));
             }
             Section::Transport => {

@@ -65,7 +65,7 @@ impl Drop for RemoveOnDrop {
 }
 
 /// Runs one command to its exit with a watchdog; returns (exit code, seconds).
-fn timed_run(mut cmd: Command, timeout: Duration) -> Result<(Option<i32>, f64)> {
+pub(crate) fn timed_run(mut cmd: Command, timeout: Duration) -> Result<(Option<i32>, f64)> {
     let start = Instant::now();
     let mut child = cmd
         .spawn()
@@ -87,7 +87,7 @@ fn timed_run(mut cmd: Command, timeout: Duration) -> Result<(Option<i32>, f64)> 
     Ok((status.code(), seconds))
 }
 
-fn read_summary(dir: &Path) -> Result<serde_json::Value> {
+pub(crate) fn read_summary(dir: &Path) -> Result<serde_json::Value> {
     let path = dir.join("summary.json");
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -111,7 +111,7 @@ fn first_update_seconds(dir: &Path) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-fn log_tail(path: &Path) -> String {
+pub(crate) fn log_tail(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
     lines[lines.len().saturating_sub(8)..].join("\n")

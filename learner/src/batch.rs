@@ -49,6 +49,8 @@ pub struct BatchBuilder {
     params: Vec<f32>,
     values: Vec<f32>,
     scaled_rewards: Vec<f32>,
+    /// Seconds spent in `push` and `finish` so far (summary.json's timings).
+    pub seconds: f64,
 }
 
 struct Chunk {
@@ -84,6 +86,21 @@ impl BatchBuilder {
     /// forward pass also checks its behavior log-probs ([`crate::behavior_check`]); a rollout
     /// that fails is not added and `Ok(false)` is returned.
     pub fn push(
+        &mut self,
+        policy: &Policy,
+        s: &Segment<'_>,
+        key: (u32, u64),
+        cfg: &PpoConfig,
+        check_behavior: bool,
+        reward_scaler: Option<&mut RewardScaler>,
+    ) -> Result<bool, PolicyError> {
+        let start = std::time::Instant::now();
+        let added = self.push_timed(policy, s, key, cfg, check_behavior, reward_scaler);
+        self.seconds += start.elapsed().as_secs_f64();
+        added
+    }
+
+    fn push_timed(
         &mut self,
         policy: &Policy,
         s: &Segment<'_>,
@@ -186,6 +203,7 @@ impl BatchBuilder {
         dist: ActionDistribution,
         device: tch::Device,
     ) -> Result<Batch, PolicyError> {
+        let start = std::time::Instant::now();
         self.chunks.sort_by_key(|(k, _)| *k);
         let chunks = std::mem::take(&mut self.chunks);
         let cat = |f: &dyn Fn(&Chunk) -> &[f32]| {
@@ -194,7 +212,7 @@ impl BatchBuilder {
                 .flat_map(|(_, c)| f(c).iter().copied())
                 .collect::<Vec<f32>>()
         };
-        finish(
+        let batch = finish(
             cat(&|c| &c.obs),
             &cat(&|c| &c.actions),
             cat(&|c| &c.logp),
@@ -204,7 +222,9 @@ impl BatchBuilder {
             obs_dim,
             dist,
             device,
-        )
+        );
+        self.seconds += start.elapsed().as_secs_f64();
+        batch
     }
 }
 

@@ -226,6 +226,8 @@ pub struct RunLog {
     /// in the background while training went on; None when it is the last update.
     pub solved_at: Option<(u64, u64)>,
     pub counters: RunCounters,
+    /// Where the learner's time went (summary.json's `timings`; not checkpointed).
+    pub timings: crate::summary::Timings,
     csv: Option<BufWriter<File>>,
     /// The TensorBoard event files beside metrics.csv (same rows, x = environment steps).
     tensorboard: Option<proxima_tensorboard::EventWriter>,
@@ -279,6 +281,7 @@ impl RunLog {
             tensorboard: None,
             pending_rows: Default::default(),
             awaiting_eval: None,
+            timings: crate::summary::Timings::starting_now(),
             latest_eval: None,
             last_rate_mark: (0.0, 0),
             quiet,

@@ -486,6 +486,7 @@ impl<'a> Learner<'a> {
             &self.updater.adam,
             &training_state(cfg, &self.updater, &self.log),
         )?;
+        self.log.timings.batch_seconds = self.builder.seconds;
         let summary = Summary::from_log(&self.log, &reason);
         summary.write(&opts.run_dir)?;
         crate::plots::write_plots_or_say_why(&opts.run_dir, cfg.reward_threshold);

@@ -40,6 +40,61 @@ pub struct Summary {
     pub learner_restarts: u64,
     /// Gradient steps skipped because their loss or gradient was not finite.
     pub skipped_gradient_steps: u64,
+    /// Where this learner process's time went (absent in summaries of older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timings: Option<Timings>,
+}
+
+/// Seconds of this learner process by what it did: wall-clock seconds of the main thread's
+/// steps, and CPU seconds of the main thread and of the whole process (the difference is the
+/// other threads': the background evaluator's, in an asynchronous run). Cheap: a clock read
+/// around each step. A resumed learner counts from its own start.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    /// The updates (`PpoUpdater::update`: the epochs of gradient steps).
+    pub update_seconds: f64,
+    /// Building batches from rollouts (values of each rollout, its behavior check, GAE,
+    /// the batch's tensors).
+    pub batch_seconds: f64,
+    /// Publishing new weights (to the actors and the behavior check's copies).
+    pub publish_seconds: f64,
+    /// Evaluations on the main thread (synchronous and in-process runs).
+    pub inline_eval_seconds: f64,
+    /// CPU seconds of the main thread, and of every thread of the process, from the run
+    /// log's start (the learner's clock) to the end.
+    pub main_thread_cpu_seconds: f64,
+    pub process_cpu_seconds: f64,
+    /// CPU seconds of the process before the run log's start (loading libtorch, set-up).
+    pub startup_cpu_seconds: f64,
+    /// The two CPU clocks at the run log's start.
+    #[serde(skip)]
+    cpu_at_start: (f64, f64),
+}
+
+impl Timings {
+    /// Zero timings, with the CPU clocks read now (the start of the learner's clock).
+    pub fn starting_now() -> Self {
+        Self {
+            cpu_at_start: (
+                cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID),
+                cpu_seconds(libc::CLOCK_PROCESS_CPUTIME_ID),
+            ),
+            ..Self::default()
+        }
+    }
+}
+
+/// CPU seconds of `clock` (`CLOCK_THREAD_CPUTIME_ID`, `CLOCK_PROCESS_CPUTIME_ID`).
+fn cpu_seconds(clock: libc::clockid_t) -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec it is given.
+    if unsafe { libc::clock_gettime(clock, &mut ts) } != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 impl Summary {
@@ -67,6 +122,14 @@ impl Summary {
             stale_rollouts: log.counters.stale_rollouts,
             learner_restarts: log.counters.learner_restarts,
             skipped_gradient_steps: log.counters.skipped_gradient_steps,
+            timings: Some(Timings {
+                main_thread_cpu_seconds: cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID)
+                    - log.timings.cpu_at_start.0,
+                process_cpu_seconds: cpu_seconds(libc::CLOCK_PROCESS_CPUTIME_ID)
+                    - log.timings.cpu_at_start.1,
+                startup_cpu_seconds: log.timings.cpu_at_start.1,
+                ..log.timings.clone()
+            }),
         }
     }
 

@@ -127,11 +127,16 @@ pub fn train_on_batch(
     } else {
         cfg.learning_rate
     };
+    let start = std::time::Instant::now();
     let metrics = updater.update(batch, cfg, lr);
     // The next policy version normalises with statistics that include this batch.
     updater.policy.update_obs_statistics(&batch.obs)?;
+    let trained = std::time::Instant::now();
+    log.timings.update_seconds += (trained - start).as_secs_f64();
     after_update(updater)?;
+    log.timings.publish_seconds += trained.elapsed().as_secs_f64();
     if evaluate_inline && (log.updates + 1) % cfg.eval_interval as u64 == 0 {
+        let start = std::time::Instant::now();
         let give_up_below = (cfg.eval_early_stop
             && cfg.solved_criterion == SolvedCriterion::GreedyMean)
             .then_some(cfg.reward_threshold);
@@ -147,6 +152,7 @@ pub fn train_on_batch(
         )
         .map_err(anyhow::Error::msg)?;
         log.add_eval(log.updates + 1, eval)?;
+        log.timings.inline_eval_seconds += start.elapsed().as_secs_f64();
     }
     Ok(metrics)
 }
