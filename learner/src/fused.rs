@@ -481,14 +481,22 @@ impl FusedStep {
         lr: f64,
     ) -> f64 {
         let grads: Vec<&[f32]> = self.grads.iter().map(floats).collect();
-        let mut sq = 0f64;
+        // Eight partial sums, so that the loop vectorises (one running sum cannot: each add
+        // waits for the last).
+        let mut lanes = [0f64; 8];
         for s in &self.segments {
-            sq += grads[s.tensor][s.fused..s.fused + s.len]
-                .iter()
-                .map(|&g| (g as f64) * (g as f64))
-                .sum::<f64>();
+            let g = &grads[s.tensor][s.fused..s.fused + s.len];
+            let mut chunks = g.chunks_exact(8);
+            for c in &mut chunks {
+                for (l, &x) in lanes.iter_mut().zip(c) {
+                    *l += (x as f64) * (x as f64);
+                }
+            }
+            for (l, &x) in lanes.iter_mut().zip(chunks.remainder()) {
+                *l += (x as f64) * (x as f64);
+            }
         }
-        let norm = sq.sqrt();
+        let norm = lanes.iter().sum::<f64>().sqrt();
         if !norm.is_finite() {
             return norm;
         }
@@ -522,13 +530,15 @@ impl FusedStep {
             let fused = &mut floats_mut(&self.weights[s.tensor])[s.fused..s.fused + s.len];
             let range = s.flat..s.flat + s.len;
             let (m, v, p) = (&mut m[range.clone()], &mut v[range.clone()], &mut p[range]);
-            for i in 0..s.len {
-                let g = if scale == 1.0 { g[i] } else { g[i] * scale };
-                m[i] += w1 * (g - m[i]);
-                v[i] = v[i] * b2 + g * (g * c2);
-                let denom = v[i].sqrt() / sqrt_bias2 + eps;
-                p[i] += (m[i] * step) / denom;
-                fused[i] = p[i];
+            // Zipped slices: no bounds checks, so the loop vectorises.
+            let all = g.iter().zip(m.iter_mut()).zip(v.iter_mut());
+            for (((&g, m), v), (p, fused)) in all.zip(p.iter_mut().zip(fused.iter_mut())) {
+                let g = g * scale;
+                *m += w1 * (g - *m);
+                *v = *v * b2 + g * (g * c2);
+                let denom = v.sqrt() / sqrt_bias2 + eps;
+                *p += (*m * step) / denom;
+                *fused = *p;
             }
         }
         norm
