@@ -42,7 +42,7 @@ fn every_section_runs_once_with_tiny_sizes() {
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let _ = std::fs::remove_file(&out);
     let rows = json["rows"].as_array().unwrap();
-    for section in ["time", "actor", "learner", "transport", "tunnel"] {
+    for section in ["time", "actor", "learner", "floor", "transport", "tunnel"] {
         assert!(
             rows.iter().any(|r| r["section"] == section),
             "no {section} rows in {json}"
@@ -143,4 +143,55 @@ fn suite_section_runs_every_task_once_with_tiny_budgets() {
         help.contains("--suite-seeds") && help.contains("--suite-peers"),
         "{help}"
     );
+}
+
+/// The sustained section (not part of the default run): `--only sustained --quick` runs
+/// `launch --actors 2` on a 20,000-step budget for CartPole and Acrobot and reads the
+/// learner's timings back from summary.json: each environment has its rows, the learner's
+/// fractions of its time add up, and the actors' share of a core lies in [0, 1].
+#[test]
+fn sustained_section_reads_the_learners_timings() {
+    let out = std::env::temp_dir().join(format!(
+        "proxima-bench-sustained-{}.json",
+        std::process::id()
+    ));
+    let output = Command::new(bench())
+        .args(["--quick", "--only", "sustained", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "proxima-bench --only sustained failed:\n{}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&out);
+    let rows = json["rows"].as_array().unwrap();
+    assert!(rows.iter().all(|r| r["section"] == "sustained"), "{json}");
+    for env in ["CartPole-v1", "Acrobot-v1"] {
+        let of = |metric: &str| {
+            rows.iter()
+                .find(|r| r["case"].as_str().unwrap().starts_with(env) && r["metric"] == metric)
+                .unwrap_or_else(|| panic!("no {metric} row for {env} in {json}"))["median"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!(of("env steps/s (learner clock)") > 0.0);
+        let parts = [
+            "learner: updates",
+            "learner: building batches",
+            "learner: publishing weights",
+            "learner: inline evaluation",
+        ];
+        let busy: f64 = parts.iter().map(|m| of(m)).sum();
+        assert!(
+            of("learner: updates") > 0.0 && busy <= 1.0,
+            "{env}: busy {busy}"
+        );
+        assert!((busy + of("learner: rest (waiting, receiving, logging)") - 1.0).abs() < 1e-9);
+        assert!((0.0..=1.0).contains(&of("actors on a core (CPU / actors × wall)")));
+    }
 }
