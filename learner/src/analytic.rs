@@ -10,7 +10,9 @@
 //! layer's backward pass is two matrix products and a column sum that write straight into
 //! the flat gradient buffer, which is then the optimizer's input without a flatten.
 //!
-//! [`crate::update`] uses this path for every network without dropout; the autograd path
+//! [`crate::update`] uses this path for every categorical network without dropout that
+//! [`crate::fused`] (the same arithmetic with actor and critic fused, on the CPU) does not
+//! cover: a shared backbone, a CUDA device; the autograd path
 //! stays the specification (the tests below hold the two equal for every option) and
 //! covers dropout.
 
