@@ -10,6 +10,8 @@
 //!   processes at once.
 //! - [`learner`]: samples/s through `PpoUpdater::update` per minibatch size, beside
 //!   [`reference`].
+//! - [`floor`]: the FLOP floor of a gradient step (its matmuls alone, bare libtorch calls)
+//!   against the learner's samples/s per minibatch size, and a profile of one step.
 //! - [`reference`]: [`reference::ReferencePpo`], the same PPO update written with tch's
 //!   `nn::Linear`, `nn::Adam` and `clip_grad_norm` (what the learner benchmark compares to).
 //! - [`transport`]: rollout publish-to-receive latency and bandwidth, weights broadcast
@@ -22,6 +24,8 @@
 //! - [`suite`]: the classic-control suite (`--only suite`): `launch --actors 2 --env-id X`
 //!   per task over seeds, and with `--peers`/`--suite-peers` Stable-Baselines3 with
 //!   rl-zoo's settings beside it, to the same threshold; the ratios.
+//! - [`sustained`]: `launch --actors 2` on a step budget it cannot end before: env steps/s
+//!   over the run and where the learner's and the actors' time goes (`--only sustained`).
 //! - [`report`]: [`report::Row`] and [`report::Report`], the one table as text and JSON.
 //! - [`machine`]: [`machine::Machine`], the machine line (nproc, CPU model, memory, kernel).
 //! - [`stats`]: median, percentiles, and CLOCK_MONOTONIC shared by all benchmark processes.
@@ -31,6 +35,7 @@
 
 pub mod actor;
 pub mod cli;
+pub mod floor;
 pub mod learner;
 pub mod machine;
 pub mod peers;
@@ -38,6 +43,7 @@ pub mod reference;
 pub mod report;
 pub mod stats;
 pub mod suite;
+pub mod sustained;
 pub mod time_to_solved;
 pub mod transport;
 pub mod tunnel;
@@ -192,9 +198,66 @@ pub fn run(cli: Cli) -> Result<()> {
                 rows.extend(learner::run(&opts, &progress)?);
                 notes.push(format!(
                     "learner: PpoUpdater::update on a synthetic batch of {} samples, {} epochs, fast preset; samples/s = \
-                     epochs × samples / s; reference = the same update with tch nn::Linear + nn::Adam + clip_grad_norm \
-                     (bench/src/reference.rs), alternating order, ratio = median of per-repeat ratios.",
+                     epochs × samples / s; unfused = the same updater with PpoUpdater::without_fusion (the closed form as one \
+                     libtorch call per operation, the libtorch Adam: the learner before the fused step); reference = the same \
+                     update with tch nn::Linear + nn::Adam + clip_grad_norm (bench/src/reference.rs), rotating order, ratio = median of per-repeat ratios.",
                     opts.samples, opts.epochs
+                ));
+            }
+            Section::Floor => {
+                let opts = floor::FloorOptions {
+                    minibatches: if cli.quick {
+                        vec![128]
+                    } else {
+                        vec![64, 128, 256, 512, 1024, 2048, 4096]
+                    },
+                    samples: if cli.quick { 256 } else { 4096 },
+                    epochs: 4,
+                    repeats,
+                    seconds,
+                };
+                rows.extend(floor::run(&opts, &progress)?);
+                notes.push(format!(
+                    "floor: the fast preset's matmuls of one gradient step (per linear layer x·Wᵀ, dyᵀ·x and, past the first \
+                     layer, dy·W: 16 calls) as bare libtorch mm_out into buffers made beforehand, {} libtorch thread(s); \
+                     floor samples/s = minibatch / seconds per floor step; learner = PpoUpdater::update on {} samples, {} \
+                     epochs (as the learner section); the two alternate repeat by repeat, ratio = median of per-repeat \
+                     ratios; profile rows: one minibatch through FusedStep::loss_and_grad alone and FusedStep::clip_and_adam alone \
+                     (the fused step), AnalyticGrad::loss_and_grad alone and clip_grad_norm + FlatAdam::step alone (unfused).",
+                    cli.torch_threads.max(1),
+                    opts.samples,
+                    opts.epochs
+                ));
+            }
+            Section::Sustained => {
+                let opts = sustained::SustainedOptions {
+                    launch: match &cli.launch {
+                        Some(p) => p.clone(),
+                        None => sibling("launch")?,
+                    },
+                    envs: cli.sustained_envs.clone(),
+                    runs: cli.sustained_runs.max(1),
+                    max_env_steps: if cli.quick {
+                        20_000
+                    } else {
+                        cli.sustained_steps
+                    },
+                    actors: 2,
+                    work_dir: std::env::temp_dir()
+                        .join(format!("proxima-bench-sustained-{}", std::process::id())),
+                    run_timeout: Duration::from_secs(600),
+                };
+                rows.extend(sustained::run(&opts, &progress)?);
+                notes.push(format!(
+                    "sustained: `launch --actors 2 --quiet --seed S --run-dir <tmp> --env-id X --max-env-steps {} \
+                     --reward-threshold 1e9` (fast preset and the task's settings; the threshold cannot be reached, \
+                     so the run uses its whole budget) for S = 1..{}; env steps/s = summary.json env_steps_run / \
+                     wall_seconds (learner clock) or / command seconds; learner fractions = summary.json timings / \
+                     wall_seconds (rest = waiting for rollouts or for the background evaluator, receiving, validating, \
+                     logging); background evaluator = learner process CPU − its main thread's, over wall_seconds; actors \
+                     on a core = (CPU of every process launch started − the learner's) / (2 × wall_seconds); policy lag = \
+                     mean of metrics.csv's policy_lag.",
+                    opts.max_env_steps, opts.runs
                 ));
             }
             Section::Transport => {
