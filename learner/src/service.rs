@@ -82,7 +82,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
 /// environment only Python has. The same three calls either way.
 enum Evaluator {
     InThread(BackgroundEvaluator),
-    Remote(RemoteEvaluator),
+    Remote(Box<RemoteEvaluator>),
 }
 
 impl Evaluator {
@@ -220,7 +220,7 @@ impl<'a> Learner<'a> {
         let background = if opts.python_env.is_some() {
             // The learner cannot step this environment: the evaluator process plays the
             // episodes, in synchronous runs too (the learner then waits for each judgement).
-            Some(Evaluator::Remote(RemoteEvaluator::new(
+            Some(Evaluator::Remote(Box::new(RemoteEvaluator::new(
                 &node,
                 &opts.run,
                 arch.num_params(),
@@ -230,7 +230,7 @@ impl<'a> Learner<'a> {
                 cfg.reward_threshold,
                 confirm_episodes(cfg),
                 env_spec.max_episode_return,
-            )?))
+            )?)))
         } else if cfg.synchronous {
             None
         } else {
