@@ -28,6 +28,7 @@ THRESHOLDS = {
     "MountainCar-v0": -110.0,
     "MountainCarContinuous-v0": 90.0,
     "Pendulum-v1": -200.0,
+    "InvertedPendulum-v5": 950.0,
 }
 
 # rl-baselines3-zoo hyperparams/ppo.yml, the entries of these five tasks, value for value
@@ -59,6 +60,13 @@ ZOO_PPO = {
         n_epochs=10, ent_coef=0.0, learning_rate=1e-3, clip_range=0.2, use_sde=True,
         sde_sample_freq=4,
     ),
+    # The zoo's InvertedPendulum-v3 entry (its tuned MuJoCo set; the zoo keeps the same
+    # values for later versions of the task), run on Gymnasium's v5.
+    "InvertedPendulum-v5": dict(
+        normalize=True, n_envs=1, n_timesteps=1_000_000, batch_size=64, n_steps=32,
+        gamma=0.999, learning_rate=0.000222425, ent_coef=1.37976e-07, clip_range=0.4,
+        n_epochs=5, gae_lambda=0.9, max_grad_norm=0.3, vf_coef=0.19816,
+    ),
 }
 
 # Environment steps between solved checks for sb3 (the check runs at the first rollout end
@@ -70,6 +78,7 @@ EVAL_EVERY = {
     "MountainCar-v0": 4096,
     "MountainCarContinuous-v0": 1024,
     "Pendulum-v1": 4096,
+    "InvertedPendulum-v5": 1024,
 }
 
 

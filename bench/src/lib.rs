@@ -341,7 +341,8 @@ pub fn run(cli: Cli) -> Result<()> {
                      (start-up and evaluations included); steps = env_steps of the policy judged solved \
                      (summary.json). Solved, for both = proxima's rule for the task: greedy mean over 100 fresh \
                      episodes >= the task's threshold (CartPole 475, Acrobot -100, MountainCar -110, \
-                     MountainCarContinuous 90, Pendulum -200), confirmed by the mean of the preset's \
+                     MountainCarContinuous 90, Pendulum -200, InvertedPendulum-v5 950: a Python \
+                     environment, Python actors and the Python evaluator), confirmed by the mean of the preset's \
                      confirm_episodes further fresh ones (the 'solved rule' row). Steps and seconds over the \
                      solved runs; rl-zoo budget = hyperparams/ppo.yml's n_timesteps.",
                     seeds(&opts.seeds)

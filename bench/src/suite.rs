@@ -31,15 +31,48 @@ use std::time::Duration;
 
 const SECTION: &str = "suite";
 
-/// The five tasks, in the order they run, with rl-baselines3-zoo's `n_timesteps` for PPO
-/// (hyperparams/ppo.yml), the budget of the SB3 runs and the yardstick of proxima's steps.
-pub const TASKS: [(&str, u64); 5] = [
+/// The tasks, in the order they run, with rl-baselines3-zoo's `n_timesteps` for PPO
+/// (hyperparams/ppo.yml), the budget of the SB3 runs and the yardstick of proxima's steps:
+/// the five classic-control tasks (the default), and MuJoCo's InvertedPendulum-v5, a Python
+/// environment (Python actors and evaluator; `--suite-envs InvertedPendulum-v5`; the zoo's
+/// InvertedPendulum-v3 entry).
+pub const TASKS: [(&str, u64); 6] = [
     ("CartPole-v1", 100_000),
     ("Acrobot-v1", 1_000_000),
     ("MountainCar-v0", 1_000_000),
     ("MountainCarContinuous-v0", 20_000),
     ("Pendulum-v1", 100_000),
+    ("InvertedPendulum-v5", 1_000_000),
 ];
+
+/// The threshold of a task: the preset's for proxima's own environments, Python's
+/// description's (`python -m proxima_actor.describe`, with launch's default Python) for one
+/// only Python has.
+fn task_threshold(env_id: &str, preset: &proxima_learner::PpoConfig) -> Result<f64> {
+    if proxima_envs::is_known(env_id) {
+        return Ok(preset.reward_threshold);
+    }
+    let python = "python/.venv/bin/python";
+    let out = std::process::Command::new(python)
+        .args(["-m", "proxima_actor.describe", env_id])
+        .output()
+        .with_context(|| format!("running {python} (make it with scripts/python-actor-env)"))?;
+    if !out.status.success() {
+        bail!(
+            "{env_id}: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .trim()
+                .lines()
+                .last()
+                .unwrap_or("")
+        );
+    }
+    let d =
+        proxima_learner::config::EnvDescription::from_json(&String::from_utf8_lossy(&out.stdout))
+            .map_err(anyhow::Error::msg)?;
+    d.reward_threshold
+        .with_context(|| format!("{env_id} declares no reward_threshold"))
+}
 
 /// The zoo's `n_timesteps` of a task of [`TASKS`].
 pub fn zoo_budget(env_id: &str) -> Option<u64> {
@@ -148,7 +181,7 @@ pub fn run(opts: &SuiteOptions, progress: &dyn Fn(&str)) -> Result<(Vec<Row>, Ve
             "--confirm-episodes".to_string(),
             task.confirm_episodes.to_string(),
             "--threshold".to_string(),
-            preset.reward_threshold.to_string(),
+            task_threshold(env_id, &preset)?.to_string(),
         ];
         let peer_seeds: &[u64] = if opts.peer_envs.contains(env_id) {
             &opts.peer_seeds
