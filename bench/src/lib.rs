@@ -355,7 +355,7 @@ pub fn run(cli: Cli) -> Result<()> {
                          (Stable-Baselines3 2.9.2 with rl-baselines3-zoo's hyperparams/ppo.yml, budget the zoo's \
                          n_timesteps; bench/peers/README.md), run seed by seed between proxima's: training seconds \
                          only (Python's start-up and every evaluation excluded), checked with predict(deterministic=True) \
-                         at the first rollout end past each multiple of 1,024 steps (CartPole, MountainCarContinuous) \
+                         at the first rollout end past each multiple of 1,024 steps (CartPole, MountainCarContinuous, InvertedPendulum) \
                          or 4,096 (the others); ratio = sb3's median training s (an unsolved run counts its whole \
                          budget's training s, so the ratio is a lower bound, \"≥\") / proxima's median command s; \
                          'first pass' = SB3's first evaluation at the threshold over 100 episodes, unconfirmed.",

@@ -264,8 +264,16 @@ def run_evaluator(opts: ActorOptions, num_envs: int = 8) -> str:
                     send(h, False, played[0])
                     last_send[0] = time.monotonic()
 
+            stopped = [False]
+
             def should_stop():
                 if Shutdown.requested:
+                    return True
+                # The learner's stop ends a long evaluation at once (launch kills what
+                # lingers 3 s after the learner).
+                stop = ports.control.poll()
+                if stop is not None and stop.learner_start_unix_ms in (0, spec.learner_start_unix_ms):
+                    stopped[0] = True
                     return True
                 newer_req = take_request()
                 if newer_req is not None and newer_req[0].request_id != h.request_id:
@@ -274,6 +282,8 @@ def run_evaluator(opts: ActorOptions, num_envs: int = 8) -> str:
                 return False
 
             player.play(policy, h.first_seed, h.num_episodes, on_result, should_stop)
+            if stopped[0]:
+                return STOPPED
             send(h, superseded[0] is None and not Shutdown.requested, played[0])
             queued = superseded[0]
     finally:
