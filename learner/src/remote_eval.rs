@@ -112,13 +112,22 @@ impl RemoteEvaluator {
 
     /// The finished evaluation, if it is finished (never blocks).
     pub fn try_result(&mut self) -> Result<Option<EvalDone>, ProtocolError> {
+        if self.current.is_some() {
+            // An evaluator that (re)started since the request was sent gets it now.
+            self.requests.republish()?;
+        }
         self.take_results()?;
         self.judge()
     }
 
     /// Waits for the evaluation under way and returns it (`None` when none is under way, or
-    /// when a stop was requested meanwhile).
-    pub fn wait_result(&mut self) -> Result<Option<EvalDone>, ProtocolError> {
+    /// when a stop was requested meanwhile). `meanwhile` runs between waits: the learner
+    /// re-sends its run spec and weights there, so that an evaluator (or actor) that
+    /// restarts during a long wait can join.
+    pub fn wait_result(
+        &mut self,
+        mut meanwhile: impl FnMut() -> Result<(), ProtocolError>,
+    ) -> Result<Option<EvalDone>, ProtocolError> {
         while self.current.is_some() {
             if let Some(done) = self.try_result()? {
                 return Ok(Some(done));
@@ -126,6 +135,7 @@ impl RemoteEvaluator {
             if shutdown::requested() {
                 return Ok(None);
             }
+            meanwhile()?;
             self.ready.wait(Duration::from_millis(50))?;
         }
         Ok(None)

@@ -94,11 +94,19 @@ impl Evaluator {
         })
     }
 
-    /// Waits for the judgement under way (`None`: none, or a stop was requested).
-    fn wait_result(&mut self) -> Result<Option<EvalDone>> {
+    /// Waits for the judgement under way (`None`: none, or a stop was requested), re-sending
+    /// the run spec and weights meanwhile when the wait is on another process.
+    fn wait_result(
+        &mut self,
+        spec: &mut RunSpecPublisher,
+        weights: &mut WeightsPublisher,
+    ) -> Result<Option<EvalDone>> {
         Ok(match self {
             Evaluator::InThread(bg) => bg.wait_result(),
-            Evaluator::Remote(r) => r.wait_result()?,
+            Evaluator::Remote(r) => r.wait_result(|| {
+                spec.republish()?;
+                weights.republish()
+            })?,
         })
     }
 
@@ -456,7 +464,7 @@ impl<'a> Learner<'a> {
             if let Some(done) = self
                 .background
                 .as_mut()
-                .map(|bg| bg.wait_result())
+                .map(|bg| bg.wait_result(&mut self.spec_pub, &mut self.weights.publisher))
                 .transpose()?
                 .flatten()
             {
@@ -480,7 +488,9 @@ impl<'a> Learner<'a> {
             if self.cfg.synchronous {
                 // A synchronous run on a Python environment: judged before the next batch,
                 // so where it stops does not depend on timing.
-                if let Some(done) = bg.wait_result()? {
+                if let Some(done) =
+                    bg.wait_result(&mut self.spec_pub, &mut self.weights.publisher)?
+                {
                     self.record_judgement(done)?;
                 }
             }

@@ -960,68 +960,76 @@ fn launch_trains_an_environment_only_python_has() {
     assert_no_leftovers(&run_name);
 }
 
-/// A Python actor SIGKILLed mid-run is restarted by launch and the run goes on: in
-/// synchronous mode every update needs both actors' rollouts, so reaching the update budget
-/// means the restarted actor 0 delivered.
+/// A Python actor, or the Python evaluator, SIGKILLed mid-run is restarted by launch and
+/// the run goes on: in synchronous mode every update needs both actors' rollouts and waits
+/// for its judgement, so reaching the update budget means the restarted process delivered
+/// (a restarted evaluator takes the request under way from the request service's history).
 #[test]
-fn launch_restarts_a_killed_python_actor() {
-    let dir = TempDir::new("py-kill");
-    let run_name = unique_run("pykill");
-    let child = spawn(&mut launch_python_env(
-        &dir,
-        &run_name,
-        "toy_envs:Corridor",
-        &[
-            "--actors",
-            "2",
-            "--reward-threshold",
-            "5",
-            "--synchronous",
-            "true",
-            "--max-policy-lag",
-            "0",
-            "--max-updates",
-            "30",
-        ],
-    ));
-    let launch_pid = child.id();
-    let metrics = dir.path().join("metrics.csv");
-    wait_until("the first update", Duration::from_secs(60), || {
-        std::fs::read_to_string(&metrics).is_ok_and(|m| m.lines().count() >= 2)
-    });
-    let cmdline = |pid: u32| {
-        std::fs::read(format!("/proc/{pid}/cmdline"))
-            .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
-            .unwrap_or_default()
-    };
-    let actor0 = children_of(launch_pid)
-        .into_iter()
-        .map(|(pid, _)| pid)
-        .find(|&pid| {
-            let cmd = cmdline(pid);
-            cmd.contains("proxima_actor")
-                && !cmd.contains("--evaluator")
-                && cmd.contains("--actor-id 0")
-        })
-        .expect("launch's Python actor 0");
-    kill(actor0, libc::SIGKILL);
-    let out = wait_with_timeout(child, TRAIN_TIMEOUT);
-    assert_eq!(out.code(), Some(3), "{}\n{}", out.stdout, out.stderr);
-    assert!(
-        out.stderr
-            .contains("launch: actor 0 ended (signal 9); restarting it"),
-        "{}",
-        out.stderr
-    );
-    let s = summary(dir.path());
-    assert_eq!(s["updates"], 30, "{s}");
-    assert!(
-        s["rejections"]
-            .as_object()
-            .is_none_or(|r| r.keys().all(|k| k == "wrong_learner_incarnation")),
-        "{s}"
-    );
-    assert_no_leftovers(&run_name);
+fn launch_restarts_a_killed_python_actor_and_evaluator() {
+    for (who, evaluator) in [("actor 0", false), ("the evaluator", true)] {
+        let dir = TempDir::new("py-kill");
+        let run_name = unique_run("pykill");
+        let child = spawn(&mut launch_python_env(
+            &dir,
+            &run_name,
+            "toy_envs:Corridor",
+            &[
+                "--actors",
+                "2",
+                "--reward-threshold",
+                "5",
+                "--synchronous",
+                "true",
+                "--max-policy-lag",
+                "0",
+                "--max-updates",
+                "30",
+            ],
+        ));
+        let launch_pid = child.id();
+        let metrics = dir.path().join("metrics.csv");
+        wait_until("the first update", Duration::from_secs(60), || {
+            std::fs::read_to_string(&metrics).is_ok_and(|m| m.lines().count() >= 2)
+        });
+        let cmdline = |pid: u32| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
+                .unwrap_or_default()
+        };
+        let target = children_of(launch_pid)
+            .into_iter()
+            .map(|(pid, _)| pid)
+            .find(|&pid| {
+                let cmd = cmdline(pid);
+                cmd.contains("proxima_actor")
+                    && cmd.contains("--evaluator") == evaluator
+                    && cmd.contains("--actor-id 0")
+            })
+            .unwrap_or_else(|| panic!("launch's {who}"));
+        kill(target, libc::SIGKILL);
+        let out = wait_with_timeout(child, TRAIN_TIMEOUT);
+        assert_eq!(out.code(), Some(3), "{who}: {}\n{}", out.stdout, out.stderr);
+        assert!(
+            out.stderr
+                .contains(&format!("launch: {who} ended (signal 9); restarting it")),
+            "{}",
+            out.stderr
+        );
+        assert!(
+            !out.stderr.contains("the learner ended") && !out.stderr.contains("evaluation failed"),
+            "{who}: the learner did not wait for the restarted process: {}",
+            out.stderr
+        );
+        let s = summary(dir.path());
+        assert_eq!(s["updates"], 30, "{who}: {s}");
+        assert!(
+            s["rejections"]
+                .as_object()
+                .is_none_or(|r| r.keys().all(|k| k == "wrong_learner_incarnation")),
+            "{who}: {s}"
+        );
+        assert_no_leftovers(&run_name);
+    }
 }
 
 /// An environment that raises ends its Python actor, and launch's message carries the

@@ -13,6 +13,7 @@
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{ipc, AllocationStrategy, PortFactory};
 
 use super::{
@@ -114,6 +115,19 @@ impl EvalRequestPublisher {
             detail: format!("notify: {e:?}"),
         })?;
         Ok(request_id)
+    }
+
+    /// Delivers the newest request to evaluators that connected since it was sent (history
+    /// of 1: an evaluator that started late, or again after a crash). Cheap; call it while
+    /// waiting for results.
+    pub fn republish(&mut self) -> Result<(), ProtocolError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| ProtocolError::Send {
+                run: self.run.clone(),
+                service: names::EVAL_REQUESTS,
+                detail: format!("update_connections: {e:?}"),
+            })
     }
 
     /// Evaluators connected now (subscribers of the request service).
