@@ -404,7 +404,8 @@ pub fn run(cli: Cli) -> Result<()> {
                      (start-up and evaluations included); steps = env_steps of the policy judged solved \
                      (summary.json). Solved, for both = proxima's rule for the task: greedy mean over 100 fresh \
                      episodes >= the task's threshold (CartPole 475, Acrobot -100, MountainCar -110, \
-                     MountainCarContinuous 90, Pendulum -200), confirmed by the mean of the preset's \
+                     MountainCarContinuous 90, Pendulum -200, InvertedPendulum-v5 950: a Python \
+                     environment, Python actors and the Python evaluator), confirmed by the mean of the preset's \
                      confirm_episodes further fresh ones (the 'solved rule' row). Steps and seconds over the \
                      solved runs; rl-zoo budget = hyperparams/ppo.yml's n_timesteps.",
                     seeds(&opts.seeds)
@@ -417,7 +418,7 @@ pub fn run(cli: Cli) -> Result<()> {
                          (Stable-Baselines3 2.9.2 with rl-baselines3-zoo's hyperparams/ppo.yml, budget the zoo's \
                          n_timesteps; bench/peers/README.md), run seed by seed between proxima's: training seconds \
                          only (Python's start-up and every evaluation excluded), checked with predict(deterministic=True) \
-                         at the first rollout end past each multiple of 1,024 steps (CartPole, MountainCarContinuous) \
+                         at the first rollout end past each multiple of 1,024 steps (CartPole, MountainCarContinuous, InvertedPendulum) \
                          or 4,096 (the others); ratio = sb3's median training s (an unsolved run counts its whole \
                          budget's training s, so the ratio is a lower bound, \"≥\") / proxima's median command s; \
                          'first pass' = SB3's first evaluation at the threshold over 100 episodes, unconfirmed.",

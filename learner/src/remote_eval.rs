@@ -121,8 +121,13 @@ impl RemoteEvaluator {
     }
 
     /// Waits for the evaluation under way and returns it (`None` when none is under way, or
-    /// when a stop was requested meanwhile).
-    pub fn wait_result(&mut self) -> Result<Option<EvalDone>, ProtocolError> {
+    /// when a stop was requested meanwhile). `meanwhile` runs between waits: the learner
+    /// re-sends its run spec and weights there, so that an evaluator (or actor) that
+    /// restarts during a long wait can join.
+    pub fn wait_result(
+        &mut self,
+        mut meanwhile: impl FnMut() -> Result<(), ProtocolError>,
+    ) -> Result<Option<EvalDone>, ProtocolError> {
         while self.current.is_some() {
             if let Some(done) = self.try_result()? {
                 return Ok(Some(done));
@@ -130,15 +135,10 @@ impl RemoteEvaluator {
             if shutdown::requested() {
                 return Ok(None);
             }
+            meanwhile()?;
             self.ready.wait(Duration::from_millis(50))?;
         }
         Ok(None)
-    }
-
-    /// Waits up to `timeout` for the evaluator's next notification (a result), for a caller
-    /// that has more to do between results than [`Self::wait_result`] does.
-    pub fn wait_for_progress(&mut self, timeout: Duration) -> Result<(), ProtocolError> {
-        self.ready.wait(timeout).map(|_| ())
     }
 
     /// Files the episodes that arrived for the request under way (others: an earlier

@@ -84,7 +84,7 @@ pub fn run_learner(cfg: &PpoConfig, opts: &ServiceOptions) -> Result<Summary> {
 /// [`Learner::wait_for_judgement`], which keeps the run's services alive meanwhile).
 enum Evaluator {
     InThread(BackgroundEvaluator),
-    Remote(RemoteEvaluator),
+    Remote(Box<RemoteEvaluator>),
 }
 
 impl Evaluator {
@@ -217,7 +217,7 @@ impl<'a> Learner<'a> {
         let background = if opts.python_env.is_some() {
             // The learner cannot step this environment: the evaluator process plays the
             // episodes, in synchronous runs too (the learner then waits for each judgement).
-            Some(Evaluator::Remote(RemoteEvaluator::new(
+            Some(Evaluator::Remote(Box::new(RemoteEvaluator::new(
                 &node,
                 &opts.run,
                 arch.num_params(),
@@ -227,7 +227,7 @@ impl<'a> Learner<'a> {
                 cfg.reward_threshold,
                 confirm_episodes(cfg),
                 env_spec.max_episode_return,
-            )?))
+            )?)))
         } else if cfg.synchronous {
             None
         } else {
@@ -521,21 +521,15 @@ impl<'a> Learner<'a> {
     /// publisher's next send or `update_connections`, so an evaluator (or actor) that starts
     /// during the wait would otherwise never get its spec, and the judgement never come.
     fn wait_for_judgement(&mut self) -> Result<Option<EvalDone>> {
-        loop {
-            let remote = match self.background.as_mut() {
-                None => return Ok(None),
-                Some(Evaluator::InThread(bg)) => return Ok(bg.wait_result()),
-                Some(Evaluator::Remote(r)) => r,
-            };
-            if !remote.is_busy() || shutdown::requested() {
-                return Ok(None);
-            }
-            if let Some(done) = remote.try_result()? {
-                return Ok(Some(done));
-            }
-            remote.wait_for_progress(Duration::from_millis(20))?;
-            self.republish_to_newcomers()?;
-        }
+        let (spec, weights) = (&mut self.spec_pub, &mut self.weights.publisher);
+        Ok(match self.background.as_mut() {
+            None => None,
+            Some(Evaluator::InThread(bg)) => bg.wait_result(),
+            Some(Evaluator::Remote(r)) => r.wait_result(|| {
+                spec.republish()?;
+                weights.republish()
+            })?,
+        })
     }
 
     /// Records a finished background evaluation, if one is ready, against the update it
