@@ -220,11 +220,17 @@ impl PpoConfig {
             "Acrobot-v1" => {
                 self.num_envs = 16;
                 self.rollout_steps = 64;
-                self.batch_steps = 4096;
+                // One rollout per actor per update: twice as many updates per environment
+                // step as batch 4096, and reward scaling plus a small entropy bonus keep
+                // them from collapsing (median 10,240 steps over seeds 101-110 and 201-210,
+                // 98,304 before; README: "Presets per environment").
+                self.batch_steps = 2048;
                 self.batch_size = 256;
                 self.gae_lambda = 0.94;
                 self.learning_rate = 1e-3;
+                self.entropy_coefficient = 0.02;
                 self.normalize_observations = true;
+                self.normalize_rewards = true;
                 self.max_env_steps = 1_000_000;
             }
             "MountainCar-v0" => {
@@ -262,7 +268,11 @@ impl PpoConfig {
                 // evaluation that passes: a confirmation of 1000 further episodes keeps the
                 // kept policy's true mean at the threshold, not just its lucky estimate.
                 self.confirm_episodes = 1000;
-                self.discount_factor = 0.9;
+                // 0.95, not the zoo's 0.9: without gSDE's state-dependent exploration the
+                // 0.9 policies stalled near -220 for some seeds (median 69,632 steps and one
+                // of 532,480 over seeds 101-105; 0.95: 45,056, at most 79,872, over seeds
+                // 101-110 and 201-210; README: "Presets per environment").
+                self.discount_factor = 0.95;
                 self.gae_lambda = 0.95;
                 self.learning_rate = 1e-3;
                 self.normalize_observations = true;
