@@ -809,6 +809,10 @@ fn python_actor_serves_continuous_and_other_discrete_environments() {
             Command::new(bin("learner"))
                 .args(["--run", &run, "--actors", "1", "--quiet", "--env-id", env])
                 .args(["--max-updates", "3"])
+                // No evaluation, so the budget is what ends the run: Acrobot's preset can
+                // reach -100 within 3 updates on a lucky seed (seed 5 with a Rust actor: -103
+                // after 2).
+                .args(["--eval-interval", "1000"])
                 .arg("--run-dir")
                 .arg(dir.path()),
         );
