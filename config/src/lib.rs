@@ -261,7 +261,9 @@ impl PpoConfig {
                 self.num_envs = 8;
                 self.rollout_steps = 128;
                 self.batch_steps = 2048;
-                self.batch_size = 256;
+                // Minibatch 512 at lr 2e-3: half the gradient steps of 256 at 1e-3 (each
+                // costs ~0.6 ms whatever its size) for ~14% more environment steps.
+                self.batch_size = 512;
                 self.ppo_steps = 10;
                 self.anneal_lr = false;
                 // Pendulum's returns vary by ~130 per episode and the run stops at the first
@@ -270,11 +272,11 @@ impl PpoConfig {
                 self.confirm_episodes = 1000;
                 // 0.95, not the zoo's 0.9: without gSDE's state-dependent exploration the
                 // 0.9 policies stalled near -220 for some seeds (median 69,632 steps and one
-                // of 532,480 over seeds 101-105; 0.95: 45,056, at most 79,872, over seeds
-                // 101-110 and 201-210; README: "Presets per environment").
+                // of 532,480 over seeds 101-105; 0.95 with these settings: 51,200, at most
+                // 79,872, over seeds 101-110 and 201-210; README: "Presets per environment").
                 self.discount_factor = 0.95;
                 self.gae_lambda = 0.95;
-                self.learning_rate = 1e-3;
+                self.learning_rate = 2e-3;
                 self.normalize_observations = true;
                 self.normalize_rewards = true;
                 self.log_std_init = 0.0;

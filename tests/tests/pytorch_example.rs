@@ -10,7 +10,7 @@ use proxima_tests::*;
 use std::process::Command;
 use std::time::Duration;
 
-/// Training takes about a second (Pendulum-v1 to -180: ~45k steps, ~6 s; a fallback seed
+/// Training takes about a second (Pendulum-v1 to -180: ~60-70k steps, ~6 s; a fallback seed
 /// up to 500k steps, ~60 s); the first `scripts/pytorch-env` call installs `.venv/` (about
 /// a minute on a fast link, ~2.9 GB), later ones only start Python.
 const TRAIN_TIMEOUT: Duration = Duration::from_secs(300);
@@ -216,8 +216,8 @@ fn proxima_mean(dir: &std::path::Path, episodes: u32, seed: u64) -> f64 {
 /// 5000 fresh episodes. So the run trains to -180 and the policy must average >= -190 over
 /// 5000 of proxima's own episodes (`evaluate --json`) before PyTorch plays it; 2000
 /// Gymnasium episodes then put the mean's standard deviation near 3.5. Synchronous seed 25
-/// does so here in 45,056 steps with the gamma-0.95 preset (6 s; 5000-episode mean -178.3,
-/// Gymnasium's 2000 -178.2; seeds 26 and 27: 57,344 and 51,200 steps, -178.5 and -180.4);
+/// does so here in 71,680 steps with the gamma-0.95 preset (6 s; 5000-episode mean -179.5,
+/// Gymnasium's 2000 -179.7; seeds 26 and 27: 57,344 and 59,392 steps, -164.6 and -178.6);
 /// seeds 26 and 27 are the fallbacks should a change of the learner move seed 25's run
 /// (synchronous seeds 22 and 24 did not reach -180 in 500k steps at gamma 0.9). The test
 /// checks the loading; the suite's solve rates are measured elsewhere.
