@@ -162,7 +162,10 @@ mod tests {
         clock.rollout_arrived(t1 + 5 * MS);
         assert!(!clock.refill_due(t1 + 104 * MS), "quiet for 99 ms");
         assert!(clock.refill_due(t1 + 105 * MS));
-        assert!(!clock.refill_due(t1 + 150 * MS), "a refill was sent 45 ms ago");
+        assert!(
+            !clock.refill_due(t1 + 150 * MS),
+            "a refill was sent 45 ms ago"
+        );
         assert!(clock.refill_due(t1 + 205 * MS));
         // Rollouts after the refill: their long gap is not the usual one.
         clock.rollout_arrived(t1 + 300 * MS);

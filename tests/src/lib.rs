@@ -213,7 +213,11 @@ pub fn wait_for_child_until(
             let out = wait_with_timeout(c, Duration::from_secs(10));
             panic!(
                 "{} waiting for {what}; its output:\n{}\n{}",
-                if exited { "the process exited" } else { "timed out" },
+                if exited {
+                    "the process exited"
+                } else {
+                    "timed out"
+                },
                 out.stdout,
                 out.stderr
             );

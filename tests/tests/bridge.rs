@@ -355,7 +355,11 @@ fn a_vanished_host_whose_share_the_others_cannot_fill_is_made_up_by_refills() {
         l.stdout,
         l.stderr
     );
-    assert!(l.stderr.contains("asked the actors for more"), "{}", l.stderr);
+    assert!(
+        l.stderr.contains("asked the actors for more"),
+        "{}",
+        l.stderr
+    );
     let s = summary(dir.path());
     assert_eq!(s["updates"], 20, "{s}");
     assert!(s["refills"].as_u64().unwrap() >= 1, "{s}");

@@ -1044,9 +1044,12 @@ fn launch_restarts_a_killed_python_actor_and_evaluator() {
         )));
         let launch_pid = child.as_ref().unwrap().id();
         let metrics = dir.path().join("metrics.csv");
-        wait_for_child_until("the first update", &mut child, Duration::from_secs(60), || {
-            std::fs::read_to_string(&metrics).is_ok_and(|m| m.lines().count() >= 2)
-        });
+        wait_for_child_until(
+            "the first update",
+            &mut child,
+            Duration::from_secs(60),
+            || std::fs::read_to_string(&metrics).is_ok_and(|m| m.lines().count() >= 2),
+        );
         let child = child.unwrap();
         let cmdline = |pid: u32| {
             std::fs::read(format!("/proc/{pid}/cmdline"))

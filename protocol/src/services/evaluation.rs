@@ -95,11 +95,14 @@ impl EvalRequestPublisher {
     }
 
     fn notify(&self) -> Result<(), ProtocolError> {
-        self.notifier.notify().map(|_| ()).map_err(|e| ProtocolError::Event {
-            run: self.run.clone(),
-            service: names::WEIGHTS_READY,
-            detail: format!("notify: {e:?}"),
-        })
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| ProtocolError::Event {
+                run: self.run.clone(),
+                service: names::WEIGHTS_READY,
+                detail: format!("notify: {e:?}"),
+            })
     }
 
     /// Requests `num_episodes` greedy episodes of `weights` (episode `k` seeded
