@@ -194,6 +194,13 @@ pub fn kill(pid: u32, sig: i32) {
     }
 }
 
+/// Data rows of `dir/metrics.csv` so far (0 before the file exists).
+pub fn metrics_rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .map(|s| s.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
 /// Waits until `cond` holds while `child` runs, polling every 10 ms; after `timeout`, or
 /// when the child exits first, stops it and panics with `what` and everything it printed.
 pub fn wait_for_child_until(

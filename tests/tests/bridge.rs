@@ -91,12 +91,6 @@ fn host_row<'a>(hosts: &'a [serde_json::Value], name: &str) -> &'a serde_json::V
         .unwrap_or_else(|| panic!("no host {name} in {hosts:?}"))
 }
 
-fn metrics_rows(dir: &TempDir) -> usize {
-    std::fs::read_to_string(dir.path().join("metrics.csv"))
-        .map(|s| s.lines().count().saturating_sub(1))
-        .unwrap_or(0)
-}
-
 /// Pids of the bridges of `run` started with `flag` (`--listen` or `--join`).
 fn bridge_pids(run: &str, flag: &str) -> Vec<u32> {
     let mut out = Vec::new();
@@ -127,13 +121,13 @@ fn bridge_pids(run: &str, flag: &str) -> Vec<u32> {
 /// learner host's launch) ends first.
 fn wait_for_rows(dir: &TempDir, n: usize, timeout: Duration, learner: &mut Option<Child>) {
     let start = Instant::now();
-    while metrics_rows(dir) < n {
+    while metrics_rows(dir.path()) < n {
         if let Some(c) = learner.as_mut() {
             if c.try_wait().ok().flatten().is_some() {
                 let out = wait_with_timeout(learner.take().unwrap(), Duration::from_secs(5));
                 panic!(
                     "the learner's host ended before {n} updates ({} rows):\n{}\n{}",
-                    metrics_rows(dir),
+                    metrics_rows(dir.path()),
                     out.stdout,
                     out.stderr
                 );
@@ -142,7 +136,7 @@ fn wait_for_rows(dir: &TempDir, n: usize, timeout: Duration, learner: &mut Optio
         assert!(
             start.elapsed() < timeout,
             "timed out after {timeout:?} waiting for {n} metrics rows ({} so far)",
-            metrics_rows(dir)
+            metrics_rows(dir.path())
         );
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -255,12 +249,12 @@ fn killed_bridges_are_restarted_and_the_run_goes_on() {
     let pids = bridge_pids(&run, "--listen");
     assert_eq!(pids.len(), 1, "{pids:?}");
     kill(pids[0], libc::SIGKILL);
-    let after = metrics_rows(&dir);
+    let after = metrics_rows(dir.path());
     wait_for_rows(&dir, after + 20, Duration::from_secs(60), &mut learner);
     let pids = bridge_pids(&run, "--join");
     assert_eq!(pids.len(), 1, "{pids:?}");
     kill(pids[0], libc::SIGKILL);
-    let after = metrics_rows(&dir);
+    let after = metrics_rows(dir.path());
     wait_for_rows(&dir, after + 20, Duration::from_secs(60), &mut learner);
     let l = wait_with_timeout(learner.unwrap(), RUN_TIMEOUT);
     let r = wait_with_timeout(remote, RUN_TIMEOUT);

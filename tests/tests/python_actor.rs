@@ -784,16 +784,12 @@ fn python_actor_fills_the_batch_of_a_vanished_one() {
         )
     };
     let (a0, mut a1) = (actor("0"), actor("1"));
-    let metrics = dir.path().join("metrics.csv");
-    let rows = || {
-        std::fs::read_to_string(&metrics)
-            .map(|t| t.lines().count().saturating_sub(1))
-            .unwrap_or(0)
-    };
-    wait_until("the first update's row", TRAIN_TIMEOUT, || rows() >= 1);
+    wait_until("the first update's row", TRAIN_TIMEOUT, || {
+        metrics_rows(dir.path()) >= 1
+    });
     kill(a1.id(), libc::SIGKILL);
     let _ = a1.wait();
-    let updates_at_kill = rows() as u64;
+    let updates_at_kill = metrics_rows(dir.path()) as u64;
     let learner_out = wait_with_timeout(learner, TRAIN_TIMEOUT);
     let actor_out = wait_with_timeout(a0, Duration::from_secs(30));
     assert_eq!(

@@ -211,16 +211,12 @@ fn a_run_whose_actor_vanished_trains_on_with_the_actor_that_remains() {
         ]))
     };
     let (a0, mut a1) = (actor("0"), actor("1"));
-    let metrics = dir.path().join("metrics.csv");
-    let rows = || {
-        std::fs::read_to_string(&metrics)
-            .map(|t| t.lines().count().saturating_sub(1))
-            .unwrap_or(0)
-    };
-    wait_until("the first update's row", RUN_TIMEOUT, || rows() >= 1);
+    wait_until("the first update's row", RUN_TIMEOUT, || {
+        metrics_rows(dir.path()) >= 1
+    });
     kill(a1.id(), libc::SIGKILL);
     let _ = a1.wait();
-    let updates_at_kill = rows() as u64;
+    let updates_at_kill = metrics_rows(dir.path()) as u64;
     let lo = wait_with_timeout(l, RUN_TIMEOUT);
     let ao = wait_with_timeout(a0, RUN_TIMEOUT);
     assert_eq!(lo.code(), Some(0), "learner:\n{}\n{}", lo.stdout, lo.stderr);
