@@ -358,6 +358,7 @@ fn a_vanished_host_whose_share_the_others_cannot_fill_is_made_up_by_refills() {
     assert_eq!(s["updates"], 20, "{s}");
     assert!(s["refills"].as_u64().unwrap() >= 1, "{s}");
     assert_clean(&run, None);
+    // The other host was SIGKILLed whole: nothing of it is left to clean its domain.
     remove_in(&run, Some("hostg"));
 }
 
