@@ -242,7 +242,10 @@ pub(crate) fn run_join(args: &LaunchArgs) -> Result<i32> {
         if ending.is_some() && slots.iter().all(|s| s.child.is_none()) && !bridge.is_active() {
             break;
         }
-        std::thread::sleep(Duration::from_millis(5));
+        crate::child_wait::until_one_exits(
+            slots.iter().filter_map(|s| s.child.as_ref()),
+            Duration::from_millis(5),
+        );
     }
     proxima_protocol::leave_run(&run)
         .with_context(|| format!("removing the shared-memory files of run '{run}'"))?;

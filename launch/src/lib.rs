@@ -26,6 +26,7 @@ use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 mod bridge;
+mod child_wait;
 mod join;
 mod python_env;
 
@@ -766,7 +767,12 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         {
             break;
         }
-        std::thread::sleep(Duration::from_millis(5));
+        child_wait::until_one_exits(
+            learner
+                .iter()
+                .chain(actors.iter().filter_map(|a| a.child.as_ref())),
+            Duration::from_millis(5),
+        );
     }
     if bridge.is_some() {
         merge_hosts_into_summary(&run_dir, &hosts_file, args.quiet);

@@ -142,9 +142,21 @@ pub fn write_plots(run_dir: &Path, reward_threshold: f64) -> Result<Vec<PathBuf>
     let paths = [TRAIN_RETURNS_PNG, TEST_RETURNS_PNG, LOSSES_PNG].map(|f| run_dir.join(f));
     register_fonts()?;
     let with_path = |p: &Path, e: String| format!("{}: {e}", p.display());
-    draw_train_returns(&paths[0], &data, reward_threshold).map_err(|e| with_path(&paths[0], e))?;
-    draw_test_returns(&paths[1], &data, reward_threshold).map_err(|e| with_path(&paths[1], e))?;
-    draw_losses(&paths[2], &data).map_err(|e| with_path(&paths[2], e))?;
+    // One thread per plot: drawing and PNG encoding are each 5-15 ms, and they run at the
+    // end of a run, when the actors have stopped and the cores are free.
+    let (data, paths_ref) = (&data, &paths);
+    std::thread::scope(|s| {
+        let train = s.spawn(move || draw_train_returns(&paths_ref[0], data, reward_threshold));
+        let test = s.spawn(move || draw_test_returns(&paths_ref[1], data, reward_threshold));
+        let losses = draw_losses(&paths_ref[2], data);
+        let joined = |h: std::thread::ScopedJoinHandle<'_, Result<(), String>>| {
+            h.join()
+                .unwrap_or_else(|_| Err("the drawing thread panicked".into()))
+        };
+        joined(train).map_err(|e| with_path(&paths_ref[0], e))?;
+        joined(test).map_err(|e| with_path(&paths_ref[1], e))?;
+        losses.map_err(|e| with_path(&paths_ref[2], e))
+    })?;
     Ok(paths.to_vec())
 }
 

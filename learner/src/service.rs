@@ -601,17 +601,30 @@ impl<'a> Learner<'a> {
                 );
             }
         }
-        checkpoint::save(
+        // metrics.csv is complete: draw the plots beside the checkpoint and summary writes.
+        let plots = {
+            let (run_dir, threshold) = (opts.run_dir.clone(), cfg.reward_threshold);
+            std::thread::spawn(move || crate::plots::write_plots_or_say_why(&run_dir, threshold))
+        };
+        let saved = checkpoint::save(
             &opts.run_dir,
             &cfg.env_id,
             &self.updater.policy,
             &self.updater.adam,
             &training_state(cfg, &self.updater, &self.log),
-        )?;
+        );
         self.log.timings.batch_seconds = self.builder.seconds;
         let summary = Summary::from_log(&self.log, &reason);
-        summary.write(&opts.run_dir)?;
-        crate::plots::write_plots_or_say_why(&opts.run_dir, cfg.reward_threshold);
+        let written = (|| -> Result<()> {
+            saved?;
+            summary.write(&opts.run_dir)?;
+            Ok(())
+        })();
+        // Joined before any error returns, so no plot is left half written.
+        if plots.join().is_err() {
+            eprintln!("learner: could not write the plots: the plotting thread panicked");
+        }
+        written?;
         // Keep the control message available until the actors have left (bounded).
         self.control
             .wait_for_subscribers_to_leave(Duration::from_millis(1500));
