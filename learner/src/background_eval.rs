@@ -2,7 +2,8 @@
 //!
 //! In an asynchronous run the learner hands a snapshot of the weights to this thread after
 //! an update and goes on training the next; the thread plays the greedy episodes with the
-//! plain-Rust evaluator ([`HostPolicy`]) and sends the result back. At most one evaluation
+//! plain-Rust evaluator ([`HostPolicy`]), split over two threads where there are two
+//! cores, and sends the result back. At most one evaluation
 //! runs at a time, and the learner waits for it before it hands over the next snapshot
 //! ([`BackgroundEvaluator::wait_result`]): every snapshot is judged, as in a synchronous
 //! run, and training is never more than one update ahead of the judgement. When a result
@@ -12,7 +13,7 @@
 //! Synchronous and in-process runs evaluate inline instead, so that their stopping point
 //! does not depend on timing.
 
-use crate::evaluate::{evaluate_solved, EvalResult};
+use crate::evaluate::{evaluate_solved_on_threads, EvalResult};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use proxima_policy::{HostPolicy, PolicyArch};
 use std::thread::JoinHandle;
@@ -35,6 +36,12 @@ pub struct EvalDone {
     pub job: EvalJob,
     pub result: Result<EvalResult, String>,
 }
+
+/// Threads one evaluation may use (where the machine has the cores): the evaluator's own
+/// and one more. The evaluation that decides a run's end runs while the learner waits for
+/// it and the actors wait for the stop, so on the 2-core machine this is every core; more
+/// would compete with actors that keep collecting during evaluations on larger machines.
+const EVAL_THREADS: usize = 2;
 
 pub struct BackgroundEvaluator {
     jobs: Option<Sender<EvalJob>>,
@@ -59,6 +66,7 @@ impl BackgroundEvaluator {
         let (job_tx, job_rx) = bounded::<EvalJob>(1);
         let (done_tx, done_rx) = bounded::<EvalDone>(1);
         let env_id = env_id.to_string();
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(EVAL_THREADS));
         let handle = std::thread::Builder::new()
             .name("evaluator".into())
             .spawn(move || {
@@ -67,14 +75,15 @@ impl BackgroundEvaluator {
                         .load_flat(&job.weights)
                         .map_err(|e| e.to_string())
                         .and_then(|_| {
-                            evaluate_solved(
-                                &mut policy,
+                            evaluate_solved_on_threads(
+                                &policy,
                                 &env_id,
                                 episodes,
                                 job.seed,
                                 give_up_below,
                                 threshold,
                                 confirm,
+                                threads,
                             )
                         });
                     if done_tx.send(EvalDone { job, result }).is_err() {

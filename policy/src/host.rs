@@ -339,6 +339,12 @@ impl HostPolicy {
         values_out: Option<&mut [f32]>,
     ) {
         #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the features the function is compiled for.
+            unsafe { self.infer_avx512(obs, n, train, params_out, values_out) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU has the features the function is compiled for.
@@ -352,6 +358,22 @@ impl HostPolicy {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn infer_avx2(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        train: bool,
+        params_out: &mut [f32],
+        values_out: Option<&mut [f32]>,
+    ) {
+        self.infer_portable(obs, n, train, params_out, values_out);
+    }
+
+    /// [`Self::infer`] compiled for AVX-512: 16 floats per instruction, so a 64-wide layer's
+    /// accumulator is 4 registers. The same arithmetic in the same order as the other
+    /// paths (separate multiplies and adds, no fused multiply-add): the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn infer_avx512(
         &mut self,
         obs: &[f32],
         n: usize,
@@ -546,6 +568,72 @@ mod tests {
                 host.infer_params(&obs, n, &mut only);
                 assert_eq!(only, logits);
                 assert!(values.iter().any(|v| *v != 0.0));
+            }
+        }
+    }
+
+    /// The AVX-512, AVX2 and portable builds of the forward pass give the same bits (the
+    /// vector width changes, the arithmetic and its order do not), so an actor's or the
+    /// evaluator's actions do not depend on the machine's CPU.
+    #[test]
+    fn every_instruction_set_gives_the_same_bits() {
+        for (hidden, action) in [
+            (
+                64,
+                crate::ActionDistribution::Categorical { num_actions: 3 },
+            ),
+            (
+                48,
+                crate::ActionDistribution::DiagGaussian { action_dim: 2 },
+            ),
+        ] {
+            let arch = PolicyArch {
+                obs_dim: 6,
+                action,
+                hidden,
+                activation: Activation::Tanh,
+                dropout: 0.0,
+                shared_backbone: false,
+                init: InitScheme::TorchDefault,
+                log_std_init: 0.0,
+                normalize_observations: false,
+            };
+            let mut host = HostPolicy::new(&arch).unwrap();
+            let flat: Vec<f32> = (0..arch.num_params())
+                .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
+                .collect();
+            host.load_flat(&flat).unwrap();
+            let n = 37;
+            let obs: Vec<f32> = (0..n * 6).map(|i| (i as f32 * 0.37).sin() * 2.0).collect();
+            let p = action.param_dim();
+            let run = |host: &mut HostPolicy, which: u8| {
+                let (mut params, mut values) = (vec![0f32; n * p], vec![0f32; n]);
+                match which {
+                    0 => host.infer_portable(&obs, n, false, &mut params, Some(&mut values)),
+                    // SAFETY: each is called only where the CPU has its features.
+                    #[cfg(target_arch = "x86_64")]
+                    1 => unsafe { host.infer_avx2(&obs, n, false, &mut params, Some(&mut values)) },
+                    #[cfg(target_arch = "x86_64")]
+                    _ => unsafe {
+                        host.infer_avx512(&obs, n, false, &mut params, Some(&mut values))
+                    },
+                    #[cfg(not(target_arch = "x86_64"))]
+                    _ => unreachable!(),
+                }
+                (params, values)
+            };
+            let portable = run(&mut host, 0);
+            assert!(portable.0.iter().chain(&portable.1).any(|v| *v != 0.0));
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    assert_eq!(run(&mut host, 1), portable, "AVX2, hidden {hidden}");
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    assert_eq!(run(&mut host, 2), portable, "AVX-512, hidden {hidden}");
+                }
             }
         }
     }
