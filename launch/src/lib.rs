@@ -12,6 +12,7 @@
 //! - [`run`]: the supervisor loop; returns the process exit code.
 //! - `supervise` (private): one child process, its restarts and its signals.
 //! - `bridge` (private): the bridge process of a run across hosts, supervised.
+//! - `child_wait` (private): the supervisor's pause, cut short when a child exits.
 //! - `join` (private): `launch --join`, this host's actors of another host's run.
 //! - `python_env` (private): a run on an environment only Python has: its description,
 //!   Python actors and the evaluator process.

@@ -22,8 +22,9 @@
 //!   loss and Adam as loops: the CPU fast path of separate networks.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update, with
 //!   the autograd gradient as the specification.
-//! - [`evaluate`]: greedy evaluation over fresh episodes, its confirmation; the solved criteria.
-//! - [`background_eval`]: evaluation on its own thread for asynchronous runs.
+//! - [`evaluate`]: greedy evaluation over fresh episodes (on one thread or split over
+//!   several), its confirmation; the solved criteria.
+//! - [`background_eval`]: evaluation off the learner's thread for asynchronous runs.
 //! - [`remote_eval`]: evaluation by an evaluator process, for an environment only Python
 //!   has (the same seam: hand over a snapshot, collect its judgement).
 //! - [`run_log`]: counters, `metrics.csv`, progress lines and bar, the stop decision.
