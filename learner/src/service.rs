@@ -292,7 +292,8 @@ impl<'a> Learner<'a> {
     /// validated, checked against the policy that acted, dropped when stale.
     fn gather_batch(&mut self) -> Result<Gathered> {
         let mut lag_sum = 0u64;
-        self.refill.start_gather(Instant::now());
+        let start = Instant::now();
+        self.refill.start_gather(start);
         while self.builder.segments() < self.needed {
             if shutdown::requested() {
                 return Ok(Gathered::Stop(StopReason::Interrupted));
@@ -328,6 +329,7 @@ impl<'a> Learner<'a> {
         let batch =
             self.builder
                 .finish(self.obs_dim, self.updater.policy.arch().action, self.device)?;
+        self.log.timings.gather_seconds += start.elapsed().as_secs_f64();
         Ok(Gathered::Batch {
             batch,
             policy_lag: lag_sum as f64 / segments.max(1) as f64,
@@ -521,15 +523,18 @@ impl<'a> Learner<'a> {
     /// publisher's next send or `update_connections`, so an evaluator (or actor) that starts
     /// during the wait would otherwise never get its spec, and the judgement never come.
     fn wait_for_judgement(&mut self) -> Result<Option<EvalDone>> {
+        let start = Instant::now();
         let (spec, weights) = (&mut self.spec_pub, &mut self.weights.publisher);
-        Ok(match self.background.as_mut() {
+        let done = match self.background.as_mut() {
             None => None,
             Some(Evaluator::InThread(bg)) => bg.wait_result(),
             Some(Evaluator::Remote(r)) => r.wait_result(|| {
                 spec.republish()?;
                 weights.republish()
             })?,
-        })
+        };
+        self.log.timings.judgement_wait_seconds += start.elapsed().as_secs_f64();
+        Ok(done)
     }
 
     /// Records a finished background evaluation, if one is ready, against the update it

@@ -63,6 +63,14 @@ pub struct Timings {
     pub publish_seconds: f64,
     /// Evaluations on the main thread (synchronous and in-process runs).
     pub inline_eval_seconds: f64,
+    /// Gathering batches in a distributed run: waiting for the actors' rollouts and taking
+    /// them in (includes `batch_seconds`).
+    #[serde(default)]
+    pub gather_seconds: f64,
+    /// Waiting for the background evaluator's judgement of the previous snapshot before
+    /// handing it the next one (asynchronous runs).
+    #[serde(default)]
+    pub judgement_wait_seconds: f64,
     /// CPU seconds of the main thread, and of every thread of the process, from the run
     /// log's start (the learner's clock) to the end.
     pub main_thread_cpu_seconds: f64,
