@@ -674,6 +674,43 @@ impl VecEnv {
         }
     }
 
+    /// `[E]`: the return of each env's current episode so far (0 right after a reset; an
+    /// episode that just ended has its return in `finished_episodes()`).
+    #[inline]
+    pub fn returns_so_far(&self) -> &[f64] {
+        &self.buf.returns
+    }
+
+    /// Drops the sub-environments `i` with `keep[i]` false; the others, in their order, keep
+    /// their state, elapsed steps, episode return so far and rows of every buffer, and
+    /// `finished_episodes()` is emptied. An evaluation steps only the episodes still
+    /// running this way (each env plays one episode there). Panics if
+    /// `keep.len() != num_envs()`.
+    pub fn keep_only(&mut self, keep: &[bool]) {
+        assert_eq!(
+            keep.len(),
+            self.num_envs(),
+            "VecEnv::keep_only: one flag per env"
+        );
+        let d = self.obs_dim();
+        match &mut self.envs {
+            Envs::Custom(c) => {
+                retain_rows(&mut c.envs, 1, keep);
+                retain_rows(&mut c.elapsed, 1, keep);
+            }
+            typed => each!(typed, v => retain_rows(v, 1, keep)),
+        }
+        let b = &mut self.buf;
+        retain_rows(&mut b.obs, d, keep);
+        retain_rows(&mut b.final_obs, d, keep);
+        retain_rows(&mut b.rewards, 1, keep);
+        retain_rows(&mut b.rewards_f64, 1, keep);
+        retain_rows(&mut b.terminated, 1, keep);
+        retain_rows(&mut b.truncated, 1, keep);
+        retain_rows(&mut b.returns, 1, keep);
+        b.finished.clear();
+    }
+
     /// Steps sub-environment `i` has taken since its last reset. Panics if `i >= num_envs()`.
     pub fn elapsed_steps(&self, i: usize) -> u32 {
         match &self.envs {
@@ -712,6 +749,12 @@ impl VecEnv {
         });
         b.returns[i] = 0.0;
     }
+}
+
+/// Keeps the rows (`d` elements each) of `v` whose flag in `keep` is true, in order.
+fn retain_rows<T>(v: &mut Vec<T>, d: usize, keep: &[bool]) {
+    let mut flags = keep.iter().flat_map(|&k| std::iter::repeat_n(k, d));
+    v.retain(|_| flags.next().unwrap_or(false));
 }
 
 #[inline]

@@ -497,3 +497,46 @@ mod other_envs {
         v.set_state(0, [0.0; 4]);
     }
 }
+
+/// Dropping envs keeps the others exactly as they were (state, elapsed steps, return so
+/// far, buffer rows) and they step on as they would have in the full VecEnv (auto-resets
+/// included: random CartPole episodes end within the 50 steps).
+#[test]
+fn keep_only_drops_envs_and_the_rest_step_on_unchanged() {
+    for id in ["Acrobot-v1", "CartPole-v1"] {
+        let mut all = VecEnv::new(id, 4).unwrap();
+        let mut some = VecEnv::new(id, 4).unwrap();
+        all.reset(Some(7));
+        some.reset(Some(7));
+        let mut rng = XorShift(99);
+        for _ in 0..20 {
+            let a: Vec<i64> = (0..4).map(|_| rng.bit()).collect();
+            all.step_discrete(&a).unwrap();
+            some.step_discrete(&a).unwrap();
+        }
+        some.keep_only(&[false, true, false, true]);
+        assert_eq!(some.num_envs(), 2);
+        assert!(some.finished_episodes().is_empty());
+        let d = all.obs_dim();
+        for step in 0..30 {
+            for (j, i) in [1usize, 3].into_iter().enumerate() {
+                let what = format!("{id}: env {i} (now {j}) at step {step}");
+                assert_eq!(
+                    some.observations()[j * d..(j + 1) * d],
+                    all.observations()[i * d..(i + 1) * d],
+                    "{what}"
+                );
+                assert_eq!(some.returns_so_far()[j], all.returns_so_far()[i], "{what}");
+                assert_eq!(some.elapsed_steps(j), all.elapsed_steps(i), "{what}");
+            }
+            let a: Vec<i64> = (0..4).map(|_| rng.bit()).collect();
+            all.step_discrete(&a).unwrap();
+            some.step_discrete(&[a[1], a[3]]).unwrap();
+            assert_eq!(some.rewards(), &[all.rewards()[1], all.rewards()[3]]);
+        }
+        // A length that is not the envs' is refused with a panic, not misread.
+        let short =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| some.keep_only(&[true])));
+        assert!(short.is_err(), "{id}");
+    }
+}

@@ -60,10 +60,12 @@ impl EvalResult {
 /// `seed + i`) and returns their returns.
 ///
 /// With `give_up_below = Some(threshold)`, stops as soon as the mean can no longer reach
-/// the threshold even if every unfinished episode reached the environment's highest return
-/// (`EnvSpec::max_episode_return`), and reports `complete = false` with the returns of the
-/// episodes that finished. That keeps evaluations of early, weak policies short without
-/// changing any "solved" decision.
+/// the threshold even if every unfinished episode ended with the best return it can still
+/// get ([`best_final_return`]: its return so far plus the most the remaining steps can add,
+/// at most the environment's highest return), and reports `complete = false` with the
+/// returns of the episodes that finished. That keeps evaluations of early, weak policies
+/// short without changing any "solved" decision: on Acrobot-v1 (rewards -1 or 0) an
+/// evaluation of a policy that never swings up stops after ~100 steps instead of 500.
 pub fn evaluate_greedy<P: ActingPolicy>(
     mut policy: P,
     env_id: &str,
@@ -74,41 +76,61 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
     let dist = policy.arch().action;
     let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
-    let max_return = envs.spec().max_episode_return;
+    let spec = envs.spec().clone();
     envs.reset(Some(seed));
-    let mut done = vec![false; episodes];
     let mut returns = vec![0f64; episodes];
-    let mut remaining = episodes;
     let mut finished_sum = 0.0;
     let (p, a) = (dist.param_dim(), dist.action_dim());
     let mut params = vec![0f32; episodes * p];
     let mut values = vec![0f32; episodes];
     let mut actions = vec![0f32; episodes * a];
-    while remaining > 0 {
+    // Each env plays one episode: `episode[j]` is the episode env j plays. An env whose
+    // episode ended is dropped from `envs`, so only the episodes still running are stepped
+    // and go through the network (an evaluation lasts as long as its longest episode, up to
+    // the time limit, and most end long before).
+    let mut episode: Vec<usize> = (0..episodes).collect();
+    let mut keep = vec![true; episodes];
+    while !episode.is_empty() {
+        let k = episode.len();
         policy
-            .act_params(envs.observations(), episodes, &mut params, &mut values)
+            .act_params(
+                envs.observations(),
+                k,
+                &mut params[..k * p],
+                &mut values[..k],
+            )
             .map_err(|e| e.to_string())?;
         for (row, action) in params.chunks_exact(p).zip(actions.chunks_exact_mut(a)) {
             dist.greedy(row, action);
         }
         stepper
-            .step(&mut envs, &actions)
+            .step(&mut envs, &actions[..k * a])
             .map_err(|e| e.to_string())?;
-        for ep in envs.finished_episodes() {
-            if !done[ep.env_index] {
-                done[ep.env_index] = true;
-                returns[ep.env_index] = ep.episode_return;
+        if !envs.finished_episodes().is_empty() {
+            keep[..k].fill(true);
+            for ep in envs.finished_episodes() {
+                keep[ep.env_index] = false;
+                returns[episode[ep.env_index]] = ep.episode_return;
                 finished_sum += ep.episode_return;
-                remaining -= 1;
             }
+            envs.keep_only(&keep[..k]);
+            let mut flags = keep.iter();
+            episode.retain(|_| *flags.next().unwrap_or(&false));
         }
-        if let Some(threshold) = give_up_below {
-            let best_possible = (finished_sum + remaining as f64 * max_return) / episodes as f64;
-            if remaining > 0 && best_possible < threshold {
+        if let (Some(threshold), false) = (give_up_below, episode.is_empty()) {
+            let so_far = envs.returns_so_far();
+            let unfinished_best: f64 = (0..episode.len())
+                .map(|j| best_final_return(&spec, so_far[j], envs.elapsed_steps(j)))
+                .sum();
+            if (finished_sum + unfinished_best) / (episodes as f64) < threshold {
+                let mut running = vec![false; episodes];
+                for &i in &episode {
+                    running[i] = true;
+                }
                 let got: Vec<f64> = returns
                     .iter()
-                    .zip(&done)
-                    .filter(|(_, &d)| d)
+                    .zip(&running)
+                    .filter(|(_, &r)| !r)
                     .map(|(r, _)| *r)
                     .collect();
                 return Ok(EvalResult::from_returns(got, false));
@@ -116,6 +138,21 @@ pub fn evaluate_greedy<P: ActingPolicy>(
         }
     }
     Ok(EvalResult::from_returns(returns, true))
+}
+
+/// The highest return an unfinished episode of `spec`'s environment can end with, given its
+/// return `so_far` after `elapsed` steps: each remaining step (up to the time limit) adds at
+/// most the highest reward, and nothing when that is negative (the episode may end at
+/// once); no episode exceeds the environment's highest return. On CartPole-v1 (reward 1)
+/// that is 500 whatever the episode did; on Acrobot-v1, MountainCar-v0 and Pendulum-v1
+/// (no positive reward) it is the return so far.
+pub fn best_final_return(spec: &proxima_envs::EnvSpec, so_far: f64, elapsed: u32) -> f64 {
+    let steps_left = spec.max_episode_steps.saturating_sub(elapsed);
+    let gain = match steps_left {
+        0 => 0.0,
+        n => n as f64 * spec.reward_range.1.max(0.0),
+    };
+    (so_far + gain).min(spec.max_episode_return)
 }
 
 /// [`evaluate_greedy`] over `episodes`, and when that reaches `threshold` and `confirm`
@@ -167,6 +204,120 @@ pub fn rolling_mean(xs: &[f64], n_trials: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proxima_policy::{
+        ActionDistribution, Activation, HostPolicy, InitScheme, PolicyArch, PolicyError,
+    };
+
+    /// A host policy that counts the rows it was asked to act on, and its calls.
+    struct Counting {
+        policy: HostPolicy,
+        rows: usize,
+        calls: usize,
+    }
+
+    impl ActingPolicy for Counting {
+        fn arch(&self) -> &PolicyArch {
+            self.policy.arch()
+        }
+        fn act(
+            &mut self,
+            obs: &[f32],
+            n: usize,
+            train: bool,
+            params_out: &mut [f32],
+            values_out: &mut [f32],
+        ) -> Result<(), PolicyError> {
+            self.rows += n;
+            self.calls += 1;
+            self.policy.act(obs, n, train, params_out, values_out)
+        }
+    }
+
+    /// A policy for `obs_dim` observations and `num_actions` actions whose weights are
+    /// `scale` times a fixed pseudo-random pattern (0: all zero).
+    fn policy(obs_dim: usize, num_actions: usize, scale: f32) -> Counting {
+        let arch = PolicyArch {
+            obs_dim,
+            action: ActionDistribution::Categorical { num_actions },
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
+            normalize_observations: false,
+        };
+        let mut policy = HostPolicy::new(&arch).unwrap();
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                scale * ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5)
+            })
+            .collect();
+        policy.load_flat(&flat).unwrap();
+        Counting {
+            policy,
+            rows: 0,
+            calls: 0,
+        }
+    }
+
+    /// Episodes played together give each episode's return alone, and only the episodes
+    /// still running go through the network: the rows acted on are the episodes' lengths.
+    #[test]
+    fn many_episodes_at_once_equal_each_alone_and_only_running_ones_act() {
+        let mut p = policy(4, 2, 4.0);
+        let together = evaluate_greedy(&mut p, "CartPole-v1", 12, 30, None).unwrap();
+        assert!(together.complete);
+        let lengths: f64 = together.returns.iter().sum(); // CartPole: return = length
+        assert_eq!(p.rows as f64, lengths);
+        let longest = together.returns.iter().copied().fold(0.0, f64::max);
+        assert_eq!(p.calls as f64, longest);
+        assert!(
+            together.min < together.max,
+            "the test needs episodes of different lengths: {together:?}"
+        );
+        for (i, r) in together.returns.iter().enumerate() {
+            let alone = evaluate_greedy(&mut p, "CartPole-v1", 1, 30 + i as u64, None).unwrap();
+            assert_eq!(alone.returns, vec![*r], "episode {i}");
+        }
+    }
+
+    /// Acrobot's rewards are -1 or 0, so an episode still running after t steps ends at -t
+    /// or below: a policy that never swings up is given up after 101 steps against -100
+    /// (the environment's highest return, 0, alone would have played all 500).
+    #[test]
+    fn a_hopeless_acrobot_evaluation_stops_once_the_threshold_is_out_of_reach() {
+        let mut p = policy(6, 3, 0.0);
+        let full = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, None).unwrap();
+        assert!(full.complete && full.max == -500.0, "{full:?}");
+        p.calls = 0;
+        let given_up = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, Some(-100.0)).unwrap();
+        assert!(!given_up.complete && given_up.returns.is_empty());
+        assert_eq!(p.calls, 101);
+        // Just reachable: -500 is the mean, so nothing may stop it early.
+        let reachable = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, Some(-500.0)).unwrap();
+        assert_eq!(reachable, full);
+    }
+
+    #[test]
+    fn best_final_returns_by_hand() {
+        let spec = |id| proxima_envs::make(id).unwrap().spec().clone();
+        // CartPole: 1 per step up to 500.
+        assert_eq!(best_final_return(&spec("CartPole-v1"), 10.0, 10), 500.0);
+        // No positive reward: the return so far.
+        assert_eq!(best_final_return(&spec("Acrobot-v1"), -37.0, 37), -37.0);
+        assert_eq!(best_final_return(&spec("MountainCar-v0"), -37.0, 37), -37.0);
+        assert_eq!(best_final_return(&spec("Pendulum-v1"), -812.5, 40), -812.5);
+        // The goal's 100 once at most.
+        let mcc = spec("MountainCarContinuous-v0");
+        assert_eq!(best_final_return(&mcc, -3.0, 10), 100.0);
+        // At the time limit nothing more comes.
+        assert_eq!(best_final_return(&mcc, -3.0, mcc.max_episode_steps), -3.0);
+    }
 
     #[test]
     fn rolling_mean_by_hand() {

@@ -68,24 +68,28 @@ impl ActionStepper {
         })
     }
 
-    /// Steps every environment of `envs` with `actions` (`[E * action_dim]`).
+    /// Steps every environment of `envs` with `actions` (`[E * action_dim]`, E the envs it
+    /// holds now: at most the `num_envs` the stepper was made for, fewer once an evaluation
+    /// dropped the finished ones with `VecEnv::keep_only`).
     pub fn step(&mut self, envs: &mut VecEnv, actions: &[f32]) -> Result<(), EnvError> {
+        let n = envs.num_envs().min(self.indices.len());
         match self.dist {
             ActionDistribution::Categorical { .. } => {
-                for (i, a) in self.indices.iter_mut().zip(actions) {
+                let indices = &mut self.indices[..n];
+                for (i, a) in indices.iter_mut().zip(actions) {
                     *i = *a as i64;
                 }
-                envs.step_discrete(&self.indices)
+                envs.step_discrete(indices)
             }
             ActionDistribution::DiagGaussian { action_dim } => {
-                for (dst, src) in self
-                    .clipped
+                let clipped = &mut self.clipped[..n * action_dim];
+                for (dst, src) in clipped
                     .chunks_exact_mut(action_dim)
                     .zip(actions.chunks_exact(action_dim))
                 {
                     clip_to_box(src, &self.low, &self.high, dst);
                 }
-                envs.step_continuous(&self.clipped)
+                envs.step_continuous(clipped)
             }
         }
     }
