@@ -24,8 +24,39 @@
 use std::hint::black_box;
 
 /// numpy's `np.float64(x) ** 2`: glibc `pow(x, 2.0)` (not always equal to `x * x`).
+///
+/// `x * x` where that is provably what `pow` returns, `pow` itself elsewhere. `sq = x * x`
+/// is `x²` rounded to nearest and `err = x² - sq` exactly (a fused multiply-add). Every
+/// other float on the side of `sq` where `x²` lies is at least `ulp(x²) - |err|` from `x²`,
+/// and glibc's `pow` is within 0.54 ulp of the exact power (its source's worst-case bound;
+/// 0.52 observed), so with `|err| <= 0.4` of the spacing below `sq` (never more than
+/// `ulp(x²)`) it can only have returned `sq`. That holds for about 4 inputs in 5, which
+/// skip the libm call (Acrobot's dynamics call this 12 times a step); the others, and
+/// zero, tiny, huge or non-finite `x`, call `pow`. A test checks it against `pow` bit for
+/// bit on millions of inputs, the ones where `pow(x, 2) != x * x` included.
 #[inline]
 pub fn pow2(x: f64) -> f64 {
+    pow2_shortcut(x).unwrap_or_else(|| pow2_libm(x))
+}
+
+/// `x * x` when [`pow2`]'s argument shows that `pow(x, 2.0)` returns it, else `None`.
+#[inline(always)]
+fn pow2_shortcut(x: f64) -> Option<f64> {
+    let sq = x * x;
+    // Below 2^-900 the fused error could underflow; above 2^1000 the next float is near
+    // infinity. Both are far outside every environment's values.
+    let range = f64::from_bits(0x07B0_0000_0000_0000)..f64::from_bits(0x7E70_0000_0000_0000);
+    if !range.contains(&sq) {
+        return None;
+    }
+    let err = x.mul_add(x, -sq);
+    let below = sq - f64::from_bits(sq.to_bits() - 1);
+    (err.abs() <= 0.4 * below).then_some(sq)
+}
+
+/// glibc's `pow(x, 2.0)` (the exponent hidden from LLVM, which would fold it into `x * x`).
+#[inline]
+fn pow2_libm(x: f64) -> f64 {
     x.powf(black_box(2.0))
 }
 
@@ -130,6 +161,58 @@ pub fn numpy_sin_f32(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fast path gives glibc's `pow(x, 2.0)` bit for bit: on 4 million inputs over the
+    /// ranges the environments square (velocities up to 9 pi, Acrobot's inertia terms, tiny
+    /// and huge magnitudes), on the inputs where `pow` is not `x * x`, and on edge values.
+    #[test]
+    fn pow2_is_glibc_pow_bit_for_bit() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut not_square, mut fast) = (0usize, 0usize);
+        for k in 0..4_000_000u32 {
+            let u = (next() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            let x = match k % 4 {
+                0 => u * 10.0,
+                1 => u * 9.0 * std::f64::consts::PI,
+                2 => u * 4.0,
+                // Any magnitude from 2^-600 to 2^600.
+                _ => u * 2f64.powi((next() % 1200) as i32 - 600),
+            };
+            let (got, want) = (pow2(x), pow2_libm(x));
+            assert_eq!(got.to_bits(), want.to_bits(), "x = {x:e}");
+            not_square += (want != x * x) as usize;
+            fast += pow2_shortcut(x).is_some() as usize;
+        }
+        // The inputs where the shortcut would be wrong were there, and were handled.
+        assert!(not_square > 1000, "{not_square}");
+        // The shortcut serves most of them (about 4 in 5 expected).
+        assert!(fast > 3_000_000, "{fast}");
+        for x in [
+            0.0,
+            -0.0,
+            1.0,
+            -3.0,
+            f64::MIN_POSITIVE,
+            1e-160,
+            1e160,
+            1e200,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            std::f64::consts::SQRT_2,
+            2f64.powi(-450),
+            2f64.powi(500),
+        ] {
+            assert_eq!(pow2(x).to_bits(), pow2_libm(x).to_bits(), "x = {x:e}");
+        }
+    }
 
     #[test]
     fn constants_are_numpys_hex_floats() {
