@@ -12,7 +12,7 @@
 //! Synchronous and in-process runs evaluate inline instead, so that their stopping point
 //! does not depend on timing.
 
-use crate::evaluate::{evaluate_solved, EvalResult};
+use crate::evaluate::{evaluate_solved_split, EvalResult};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use proxima_policy::{HostPolicy, PolicyArch};
 use std::thread::JoinHandle;
@@ -36,6 +36,12 @@ pub struct EvalDone {
     pub result: Result<EvalResult, String>,
 }
 
+/// Threads that play a confirmation (the first evaluation is this thread's alone). The
+/// learner waits for a confirmation with nothing else to do, and the actors wait for the
+/// next weights, so on the 2-core machine a second thread has a core to itself: the last
+/// judgement of a run, which decides when it stops, takes about half as long.
+const EVAL_THREADS: usize = 2;
+
 pub struct BackgroundEvaluator {
     jobs: Option<Sender<EvalJob>>,
     results: Receiver<EvalDone>,
@@ -55,7 +61,8 @@ impl BackgroundEvaluator {
         threshold: f64,
         confirm: usize,
     ) -> Result<Self, String> {
-        let mut policy = HostPolicy::new(arch).map_err(|e| e.to_string())?;
+        // Copies of the policy for the confirmation's threads (see EVAL_THREADS).
+        let mut policies = vec![HostPolicy::new(arch).map_err(|e| e.to_string())?; EVAL_THREADS];
         let (job_tx, job_rx) = bounded::<EvalJob>(1);
         let (done_tx, done_rx) = bounded::<EvalDone>(1);
         let env_id = env_id.to_string();
@@ -63,12 +70,13 @@ impl BackgroundEvaluator {
             .name("evaluator".into())
             .spawn(move || {
                 for job in job_rx {
-                    let result = policy
-                        .load_flat(&job.weights)
+                    let result = policies
+                        .iter_mut()
+                        .try_for_each(|p| p.load_flat(&job.weights))
                         .map_err(|e| e.to_string())
                         .and_then(|_| {
-                            evaluate_solved(
-                                &mut policy,
+                            evaluate_solved_split(
+                                &mut policies,
                                 &env_id,
                                 episodes,
                                 job.seed,

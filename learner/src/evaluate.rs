@@ -5,6 +5,7 @@ use proxima_envs::VecEnv;
 use proxima_policy::ActingPolicy;
 use proxima_rollout::ActionStepper;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Returns of one evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -67,18 +68,154 @@ impl EvalResult {
 /// short without changing any "solved" decision: on Acrobot-v1 (rewards -1 or 0) an
 /// evaluation of a policy that never swings up stops after ~100 steps instead of 500.
 pub fn evaluate_greedy<P: ActingPolicy>(
-    mut policy: P,
+    policy: P,
     env_id: &str,
     episodes: usize,
     seed: u64,
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
+    let spec = env_spec(env_id)?;
+    let bests = [AtomicU64::new(part_best(&spec, episodes))];
+    let give_up = give_up_below.map(|threshold| GiveUp {
+        threshold,
+        episodes,
+        bests: &bests,
+        part: 0,
+    });
+    Ok(combine(vec![play_greedy(
+        policy,
+        env_id,
+        episodes,
+        seed,
+        give_up.as_ref(),
+    )?]))
+}
+
+/// [`evaluate_greedy`] with the episodes shared out among `policies` (copies of one
+/// policy), each part on a thread of its own (the first on the calling thread): the same
+/// returns, in the same order, in a fraction of the time when cores are free. An early stop
+/// looks at every part's best possible returns together, so it stops exactly where the
+/// whole evaluation can no longer reach the threshold (within one step of each part).
+pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
+    policies: &mut [P],
+    env_id: &str,
+    episodes: usize,
+    seed: u64,
+    give_up_below: Option<f64>,
+) -> Result<EvalResult, String> {
+    let spec = env_spec(env_id)?;
+    let parts = policies.len().clamp(1, episodes.max(1));
+    // Part k plays episodes [starts[k], starts[k + 1]).
+    let starts: Vec<usize> = (0..=parts).map(|k| k * episodes / parts).collect();
+    let bests: Vec<AtomicU64> = starts
+        .windows(2)
+        .map(|w| AtomicU64::new(part_best(&spec, w[1] - w[0])))
+        .collect();
+    let give_up = |part| {
+        give_up_below.map(|threshold| GiveUp {
+            threshold,
+            episodes,
+            bests: &bests,
+            part,
+        })
+    };
+    let results: Vec<Result<Part, String>> = std::thread::scope(|s| {
+        let mut rest = policies.iter_mut().take(parts);
+        let first = rest.next().expect("at least one policy");
+        let handles: Vec<_> = rest
+            .enumerate()
+            .map(|(k, policy)| {
+                let (n, part_seed) = (starts[k + 2] - starts[k + 1], seed + starts[k + 1] as u64);
+                let give_up = give_up(k + 1);
+                s.spawn(move || play_greedy(policy, env_id, n, part_seed, give_up.as_ref()))
+            })
+            .collect();
+        let mut results = vec![play_greedy(
+            first,
+            env_id,
+            starts[1],
+            seed,
+            give_up(0).as_ref(),
+        )];
+        for h in handles {
+            results.push(
+                h.join()
+                    .unwrap_or_else(|_| Err("an evaluation thread panicked".into())),
+            );
+        }
+        results
+    });
+    Ok(combine(results.into_iter().collect::<Result<_, _>>()?))
+}
+
+/// `env_id`'s description.
+fn env_spec(env_id: &str) -> Result<proxima_envs::EnvSpec, String> {
+    Ok(proxima_envs::make(env_id)
+        .map_err(|e| e.to_string())?
+        .spec()
+        .clone())
+}
+
+/// The highest sum of returns `episodes` episodes not yet started can reach.
+fn part_best(spec: &proxima_envs::EnvSpec, episodes: usize) -> u64 {
+    (episodes as f64 * best_final_return(spec, 0.0, 0)).to_bits()
+}
+
+/// The early stop of one part of an evaluation: every part's highest reachable sum of
+/// returns (f64 bits), each written by its part only, and never rising (a step adds at
+/// most what the bound allowed for it), so a part that reads another's older value reads
+/// a bound that still holds.
+struct GiveUp<'a> {
+    threshold: f64,
+    /// Episodes of the whole evaluation.
+    episodes: usize,
+    bests: &'a [AtomicU64],
+    part: usize,
+}
+
+impl GiveUp<'_> {
+    /// Records this part's highest reachable sum; whether the whole evaluation's mean can
+    /// no longer reach the threshold.
+    fn hopeless(&self, best_here: f64) -> bool {
+        self.bests[self.part].store(best_here.to_bits(), Ordering::Relaxed);
+        let best: f64 = self
+            .bests
+            .iter()
+            .map(|b| f64::from_bits(b.load(Ordering::Relaxed)))
+            .sum();
+        best / (self.episodes as f64) < self.threshold
+    }
+}
+
+/// The returns of one part of an evaluation: `None` for an episode that was still running
+/// when the evaluation gave up.
+struct Part {
+    returns: Vec<Option<f64>>,
+}
+
+/// One evaluation's result from its parts, in episode order: complete when every episode
+/// finished, else the returns of those that did.
+fn combine(parts: Vec<Part>) -> EvalResult {
+    let all: Vec<Option<f64>> = parts.into_iter().flat_map(|p| p.returns).collect();
+    let complete = all.iter().all(Option::is_some);
+    EvalResult::from_returns(all.into_iter().flatten().collect(), complete)
+}
+
+/// Plays `episodes` greedy episodes (episode i seeded with `seed + i`) until all have
+/// finished or `give_up` finds the evaluation hopeless.
+fn play_greedy<P: ActingPolicy>(
+    mut policy: P,
+    env_id: &str,
+    episodes: usize,
+    seed: u64,
+    give_up: Option<&GiveUp<'_>>,
+) -> Result<Part, String> {
     let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
     let dist = policy.arch().action;
     let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
     let spec = envs.spec().clone();
     envs.reset(Some(seed));
-    let mut returns = vec![0f64; episodes];
+    let mut returns = vec![None; episodes];
     let mut finished_sum = 0.0;
     let (p, a) = (dist.param_dim(), dist.action_dim());
     let mut params = vec![0f32; episodes * p];
@@ -110,34 +247,24 @@ pub fn evaluate_greedy<P: ActingPolicy>(
             keep[..k].fill(true);
             for ep in envs.finished_episodes() {
                 keep[ep.env_index] = false;
-                returns[episode[ep.env_index]] = ep.episode_return;
+                returns[episode[ep.env_index]] = Some(ep.episode_return);
                 finished_sum += ep.episode_return;
             }
             envs.keep_only(&keep[..k]);
             let mut flags = keep.iter();
             episode.retain(|_| *flags.next().unwrap_or(&false));
         }
-        if let (Some(threshold), false) = (give_up_below, episode.is_empty()) {
+        if let (Some(g), false) = (give_up, episode.is_empty()) {
             let so_far = envs.returns_so_far();
             let unfinished_best: f64 = (0..episode.len())
                 .map(|j| best_final_return(&spec, so_far[j], envs.elapsed_steps(j)))
                 .sum();
-            if (finished_sum + unfinished_best) / (episodes as f64) < threshold {
-                let mut running = vec![false; episodes];
-                for &i in &episode {
-                    running[i] = true;
-                }
-                let got: Vec<f64> = returns
-                    .iter()
-                    .zip(&running)
-                    .filter(|(_, &r)| !r)
-                    .map(|(r, _)| *r)
-                    .collect();
-                return Ok(EvalResult::from_returns(got, false));
+            if g.hopeless(finished_sum + unfinished_best) {
+                break;
             }
         }
     }
-    Ok(EvalResult::from_returns(returns, true))
+    Ok(Part { returns })
 }
 
 /// The highest return an unfinished episode of `spec`'s environment can end with, given its
@@ -172,16 +299,43 @@ pub fn evaluate_solved<P: ActingPolicy>(
     threshold: f64,
     confirm: usize,
 ) -> Result<EvalResult, String> {
-    let mut result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
+    let result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
+    with_confirmation(result, seed, threshold, confirm, |n, s| {
+        evaluate_greedy(&mut *policy, env_id, n, s, Some(threshold))
+    })
+}
+
+/// [`evaluate_solved`] with the confirmation's episodes shared out among `policies`
+/// (copies of one policy, each on a thread of its own: [`evaluate_greedy_split`]). The first
+/// evaluation runs on `policies[0]` alone: in a run it overlaps the learner's next update,
+/// while the confirmation is waited for.
+pub fn evaluate_solved_split<P: ActingPolicy + Send>(
+    policies: &mut [P],
+    env_id: &str,
+    episodes: usize,
+    seed: u64,
+    give_up_below: Option<f64>,
+    threshold: f64,
+    confirm: usize,
+) -> Result<EvalResult, String> {
+    let first = policies.first_mut().ok_or("an evaluation needs a policy")?;
+    let result = evaluate_greedy(first, env_id, episodes, seed, give_up_below)?;
+    with_confirmation(result, seed, threshold, confirm, |n, s| {
+        evaluate_greedy_split(policies, env_id, n, s, Some(threshold))
+    })
+}
+
+/// `result` with the mean of its confirmation (`confirm` episodes played by `play` from a
+/// seed far from the first evaluation's) when it reached `threshold` and one is asked for.
+fn with_confirmation(
+    mut result: EvalResult,
+    seed: u64,
+    threshold: f64,
+    confirm: usize,
+    play: impl FnOnce(usize, u64) -> Result<EvalResult, String>,
+) -> Result<EvalResult, String> {
     if confirm > 0 && result.solved(threshold) {
-        // Seeds far from the first evaluation's.
-        let c = evaluate_greedy(
-            &mut *policy,
-            env_id,
-            confirm,
-            seed ^ (1 << 62),
-            Some(threshold),
-        )?;
+        let c = play(confirm, seed ^ (1 << 62))?;
         result.confirm_mean = Some(if c.complete { c.mean } else { f64::NAN });
     }
     Ok(result)
@@ -301,6 +455,37 @@ mod tests {
         // Just reachable: -500 is the mean, so nothing may stop it early.
         let reachable = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, Some(-500.0)).unwrap();
         assert_eq!(reachable, full);
+    }
+
+    /// Shared out among threads, an evaluation gives the same returns in the same order;
+    /// a hopeless one is given up on by every part, on the bound of all parts together.
+    #[test]
+    fn an_evaluation_shared_out_among_threads_is_the_same_evaluation() {
+        let alone = evaluate_greedy(&mut policy(4, 2, 4.0), "CartPole-v1", 13, 30, None).unwrap();
+        let mut copies: Vec<Counting> = (0..3).map(|_| policy(4, 2, 4.0)).collect();
+        let split = evaluate_greedy_split(&mut copies, "CartPole-v1", 13, 30, None).unwrap();
+        assert_eq!(split, alone);
+        // 4 + 4 + 5 episodes: each copy played its share.
+        assert!(copies.iter().all(|c| c.calls > 0));
+        let reached = evaluate_greedy_split(&mut copies, "CartPole-v1", 13, 30, Some(alone.mean));
+        assert_eq!(reached.unwrap(), alone);
+
+        let mut zero: Vec<Counting> = (0..3).map(|_| policy(6, 3, 0.0)).collect();
+        let hopeless =
+            evaluate_greedy_split(&mut zero, "Acrobot-v1", 100, 5, Some(-100.0)).unwrap();
+        assert!(
+            !hopeless.complete && hopeless.returns.is_empty(),
+            "{hopeless:?}"
+        );
+        // A part of 33 episodes at -t each makes the mean -0.33 t even if the other parts
+        // have not started: hopeless after 303 steps at the latest, in every part.
+        for c in &zero {
+            assert!(c.calls <= 304, "{}", c.calls);
+        }
+        // With one copy, the split evaluation is the plain one, step for step.
+        let mut one = vec![policy(6, 3, 0.0)];
+        evaluate_greedy_split(&mut one, "Acrobot-v1", 100, 5, Some(-100.0)).unwrap();
+        assert_eq!(one[0].calls, 101);
     }
 
     #[test]

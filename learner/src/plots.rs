@@ -142,9 +142,21 @@ pub fn write_plots(run_dir: &Path, reward_threshold: f64) -> Result<Vec<PathBuf>
     let paths = [TRAIN_RETURNS_PNG, TEST_RETURNS_PNG, LOSSES_PNG].map(|f| run_dir.join(f));
     register_fonts()?;
     let with_path = |p: &Path, e: String| format!("{}: {e}", p.display());
-    draw_train_returns(&paths[0], &data, reward_threshold).map_err(|e| with_path(&paths[0], e))?;
-    draw_test_returns(&paths[1], &data, reward_threshold).map_err(|e| with_path(&paths[1], e))?;
-    draw_losses(&paths[2], &data).map_err(|e| with_path(&paths[2], e))?;
+    // The three at once (drawing and compressing each takes ~10 ms, at the end of a run
+    // whose command is timed): two on threads of their own, the third here.
+    let results = std::thread::scope(|s| {
+        let joined = |h: std::thread::ScopedJoinHandle<'_, Result<(), String>>| {
+            h.join()
+                .unwrap_or_else(|_| Err("drawing the plot panicked".into()))
+        };
+        let train = s.spawn(|| draw_train_returns(&paths[0], &data, reward_threshold));
+        let test = s.spawn(|| draw_test_returns(&paths[1], &data, reward_threshold));
+        let losses = draw_losses(&paths[2], &data);
+        [joined(train), joined(test), losses]
+    });
+    for (result, path) in results.into_iter().zip(&paths) {
+        result.map_err(|e| with_path(path, e))?;
+    }
     Ok(paths.to_vec())
 }
 

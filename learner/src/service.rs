@@ -606,6 +606,12 @@ impl<'a> Learner<'a> {
                 );
             }
         }
+        // The plots (from metrics.csv, closed above) are drawn while the checkpoint and the
+        // summary are written: ~10 ms less at the end of every run.
+        let plots = {
+            let (dir, threshold) = (opts.run_dir.clone(), cfg.reward_threshold);
+            std::thread::spawn(move || crate::plots::write_plots_or_say_why(&dir, threshold))
+        };
         checkpoint::save(
             &opts.run_dir,
             &cfg.env_id,
@@ -616,7 +622,9 @@ impl<'a> Learner<'a> {
         self.log.timings.batch_seconds = self.builder.seconds;
         let summary = Summary::from_log(&self.log, &reason);
         summary.write(&opts.run_dir)?;
-        crate::plots::write_plots_or_say_why(&opts.run_dir, cfg.reward_threshold);
+        if plots.join().is_err() {
+            eprintln!("learner: drawing the plots failed");
+        }
         // Keep the control message available until the actors have left (bounded).
         self.control
             .wait_for_subscribers_to_leave(Duration::from_millis(1500));
