@@ -540,3 +540,42 @@ fn keep_only_drops_envs_and_the_rest_step_on_unchanged() {
         assert!(short.is_err(), "{id}");
     }
 }
+
+/// The same for a continuous environment (Pendulum-v1, float64 rewards).
+#[test]
+fn keep_only_keeps_continuous_envs_unchanged() {
+    let mut all = VecEnv::new("Pendulum-v1", 3).unwrap();
+    let mut some = VecEnv::new("Pendulum-v1", 3).unwrap();
+    all.reset(Some(11));
+    some.reset(Some(11));
+    let torque = |k: usize, i: usize| ((k * 7 + i * 3) % 9) as f32 * 0.5 - 2.0;
+    for k in 0..10 {
+        let a: Vec<f32> = (0..3).map(|i| torque(k, i)).collect();
+        all.step_continuous(&a).unwrap();
+        some.step_continuous(&a).unwrap();
+    }
+    some.keep_only(&[true, false, true]);
+    for k in 10..40 {
+        let a: Vec<f32> = (0..3).map(|i| torque(k, i)).collect();
+        all.step_continuous(&a).unwrap();
+        some.step_continuous(&[a[0], a[2]]).unwrap();
+        assert_eq!(
+            some.observations()[..3],
+            all.observations()[..3],
+            "step {k}"
+        );
+        assert_eq!(
+            some.observations()[3..],
+            all.observations()[6..],
+            "step {k}"
+        );
+        assert_eq!(
+            some.rewards_f64()[..],
+            [all.rewards_f64()[0], all.rewards_f64()[2]]
+        );
+        assert_eq!(
+            some.returns_so_far(),
+            [all.returns_so_far()[0], all.returns_so_far()[2]]
+        );
+    }
+}

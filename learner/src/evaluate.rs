@@ -488,6 +488,37 @@ mod tests {
         assert_eq!(one[0].calls, 101);
     }
 
+    /// A Gaussian policy on Pendulum-v1 (every episode runs to the time limit): the split
+    /// evaluation is the plain one, and the early stop on the returns so far (no reward is
+    /// positive) gives up on a threshold well above the mean before the episodes end.
+    #[test]
+    fn a_gaussian_evaluation_split_or_not_is_the_same() {
+        let arch = PolicyArch {
+            obs_dim: 3,
+            action: ActionDistribution::DiagGaussian { action_dim: 1 },
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
+            normalize_observations: false,
+        };
+        let mut p = HostPolicy::new(&arch).unwrap();
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.1)
+            .collect();
+        p.load_flat(&flat).unwrap();
+        let alone = evaluate_greedy(&mut p.clone(), "Pendulum-v1", 9, 3, None).unwrap();
+        let mut copies = vec![p.clone(), p.clone()];
+        let split = evaluate_greedy_split(&mut copies, "Pendulum-v1", 9, 3, None).unwrap();
+        assert_eq!(split, alone);
+        // Every episode ends at step 200 together, each last step costing up to 16.3: a
+        // threshold 50 above the mean is out of reach a few steps before the end.
+        let above = evaluate_greedy(&mut p, "Pendulum-v1", 9, 3, Some(alone.mean + 50.0)).unwrap();
+        assert!(!above.complete && above.returns.is_empty(), "{above:?}");
+    }
+
     #[test]
     fn best_final_returns_by_hand() {
         let spec = |id| proxima_envs::make(id).unwrap().spec().clone();
