@@ -30,20 +30,16 @@ fn a_continuous_test_environment_learns_in_process() {
     let s = summary(dir.path());
     assert_eq!(s["solved"], true, "{s}");
     assert!(s["eval_mean_return"].as_f64().unwrap() >= -3.0, "{s}");
-    // The first evaluations were far below: the return rose.
+    // The first evaluation was below the threshold: either its mean, or it stopped early
+    // because the threshold was out of reach (test_complete 0; its mean is then that of the
+    // episodes it finished, NaN when none had): the return rose.
     let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
-    let first_test: f64 = csv
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .nth(5)
-        .unwrap()
-        .parse()
-        .unwrap();
+    let first: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    let (first_test, first_complete): (f64, u8) =
+        (first[5].parse().unwrap(), first[7].parse().unwrap());
     assert!(
-        first_test < -3.0,
-        "already solved at the first update: {first_test}"
+        first_complete == 0 || first_test < -3.0,
+        "already solved at the first update: {first_test} (complete {first_complete})"
     );
 }
 
