@@ -1,5 +1,7 @@
 //! Evaluation: the greedy policy (dropout off; the most probable action, or the Gaussian's
-//! mean clipped to the action space) over N fresh episodes, stepped together.
+//! mean clipped to the action space) over N fresh episodes, stepped together (only those
+//! still running), given up on once the threshold is out of reach, and optionally shared
+//! out among threads (the background evaluator's confirmation).
 
 use proxima_envs::VecEnv;
 use proxima_policy::ActingPolicy;
