@@ -1,8 +1,9 @@
-//! Times the solved-rule evaluation of a checkpoint (100 episodes, then the 300 of the
-//! confirmation) played on one thread and on two, as the background evaluator plays it.
+//! Times the solved-rule judgement of a checkpoint (100 episodes, then the 300 of the
+//! confirmation) with the confirmation on one thread and on two, as the background
+//! evaluator plays it.
 //!
 //! `cargo run --release -p proxima-learner --example eval_threads -- runs/NAME/checkpoint [REPEATS]`
-use proxima_learner::evaluate::evaluate_solved_on_threads;
+use proxima_learner::evaluate::evaluate_solved_split;
 use std::time::Instant;
 
 fn main() {
@@ -24,16 +25,16 @@ fn main() {
     let mut ms = [Vec::new(), Vec::new()];
     for _ in 0..repeats {
         for (i, threads) in [1, 2].into_iter().enumerate() {
+            let mut policies = vec![policy.clone(); threads];
             let t = Instant::now();
-            let r = evaluate_solved_on_threads(
-                &policy,
+            let r = evaluate_solved_split(
+                &mut policies,
                 &file.env_id,
                 100,
                 5,
                 Some(threshold),
                 threshold,
                 300,
-                threads,
             )
             .expect("evaluation");
             ms[i].push(t.elapsed().as_secs_f64() * 1e3);

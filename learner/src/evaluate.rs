@@ -1,11 +1,13 @@
 //! Evaluation: the greedy policy (dropout off; the most probable action, or the Gaussian's
-//! mean clipped to the action space) over N fresh episodes, stepped together.
+//! mean clipped to the action space) over N fresh episodes, stepped together (only those
+//! still running), given up on once the threshold is out of reach, and optionally shared
+//! out among threads (the background evaluator's confirmation).
 
 use proxima_envs::VecEnv;
 use proxima_policy::ActingPolicy;
 use proxima_rollout::ActionStepper;
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Returns of one evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,10 +63,12 @@ impl EvalResult {
 /// `seed + i`) and returns their returns.
 ///
 /// With `give_up_below = Some(threshold)`, stops as soon as the mean can no longer reach
-/// the threshold even if every unfinished episode reached the environment's highest return
-/// (`EnvSpec::max_episode_return`), and reports `complete = false` with the returns of the
-/// episodes that finished. That keeps evaluations of early, weak policies short without
-/// changing any "solved" decision.
+/// the threshold even if every unfinished episode ended with the best return it can still
+/// get ([`best_final_return`]: its return so far plus the most the remaining steps can add,
+/// at most the environment's highest return), and reports `complete = false` with the
+/// returns of the episodes that finished. That keeps evaluations of early, weak policies
+/// short without changing any "solved" decision: on Acrobot-v1 (rewards -1 or 0) an
+/// evaluation of a policy that never swings up stops after ~100 steps instead of 500.
 pub fn evaluate_greedy<P: ActingPolicy>(
     policy: P,
     env_id: &str,
@@ -72,189 +76,212 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     seed: u64,
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
-    let progress = Progress::new(1, episodes, give_up_below);
-    let returns = play_share(policy, env_id, 0..episodes, seed, &progress, 0)?;
-    Ok(progress.result(vec![returns]))
+    let spec = env_spec(env_id)?;
+    let bests = [AtomicU64::new(part_best(&spec, episodes))];
+    let give_up = give_up_below.map(|threshold| GiveUp {
+        threshold,
+        episodes,
+        bests: &bests,
+        part: 0,
+    });
+    Ok(combine(vec![play_greedy(
+        policy,
+        env_id,
+        episodes,
+        seed,
+        give_up.as_ref(),
+    )?]))
 }
 
-/// [`evaluate_greedy`] with the episodes split into `threads` contiguous shares, each
-/// played by its own copy of `policy` on its own thread (the calling thread plays the
-/// first). Episode i is the same episode as in [`evaluate_greedy`] (seeded `seed + i`,
-/// played alone: a row's action never depends on the other rows), so a complete
-/// evaluation returns the same returns in the same order, bit for bit. The early stop
-/// looks at every share's progress: it stops them all once the mean over all episodes
-/// can no longer reach the threshold (a share may see another's progress a step late,
-/// which only makes the bound looser, never wrong).
-///
-/// Why: the evaluation that ends a run (100 episodes and the 300 of the confirmation,
-/// each as long as the time limit) runs while the learner waits for its verdict and the
-/// actors wait for the stop; on one thread it was a third of a CartPole run.
-pub fn evaluate_greedy_on_threads<P: ActingPolicy + Clone + Send>(
-    policy: &P,
+/// [`evaluate_greedy`] with the episodes shared out among `policies` (copies of one
+/// policy), each part on a thread of its own (the first on the calling thread): the same
+/// returns, in the same order, in a fraction of the time when cores are free. An early stop
+/// looks at every part's best possible returns together, so it stops exactly where the
+/// whole evaluation can no longer reach the threshold (within one step of each part).
+pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
+    policies: &mut [P],
     env_id: &str,
     episodes: usize,
     seed: u64,
     give_up_below: Option<f64>,
-    threads: usize,
 ) -> Result<EvalResult, String> {
-    // Shares of fewer episodes are not worth a thread.
-    let shares = threads.clamp(1, (episodes / MIN_EPISODES_PER_SHARE).max(1));
-    if shares == 1 {
-        return evaluate_greedy(policy.clone(), env_id, episodes, seed, give_up_below);
-    }
-    let progress = Progress::new(shares, episodes, give_up_below);
-    let bounds: Vec<std::ops::Range<usize>> = (0..shares)
-        .map(|s| (episodes * s / shares)..(episodes * (s + 1) / shares))
+    let spec = env_spec(env_id)?;
+    let parts = policies.len().clamp(1, episodes.max(1));
+    // Part k plays episodes [starts[k], starts[k + 1]).
+    let starts: Vec<usize> = (0..=parts).map(|k| k * episodes / parts).collect();
+    let bests: Vec<AtomicU64> = starts
+        .windows(2)
+        .map(|w| AtomicU64::new(part_best(&spec, w[1] - w[0])))
         .collect();
-    let played: Vec<Result<Vec<Option<f64>>, String>> = std::thread::scope(|scope| {
-        let progress = &progress;
-        let others: Vec<_> = bounds[1..]
-            .iter()
+    let give_up = |part| {
+        give_up_below.map(|threshold| GiveUp {
+            threshold,
+            episodes,
+            bests: &bests,
+            part,
+        })
+    };
+    let results: Vec<Result<Part, String>> = std::thread::scope(|s| {
+        let mut rest = policies.iter_mut().take(parts);
+        let first = rest.next().expect("at least one policy");
+        let handles: Vec<_> = rest
             .enumerate()
-            .map(|(i, range)| {
-                let (policy, range) = (policy.clone(), range.clone());
-                scope.spawn(move || {
-                    let played = play_share(policy, env_id, range, seed, progress, i + 1);
-                    if played.is_err() {
-                        progress.stop.store(true, Ordering::Relaxed);
-                    }
-                    played
-                })
+            .map(|(k, policy)| {
+                let (n, part_seed) = (starts[k + 2] - starts[k + 1], seed + starts[k + 1] as u64);
+                let give_up = give_up(k + 1);
+                s.spawn(move || play_greedy(policy, env_id, n, part_seed, give_up.as_ref()))
             })
             .collect();
-        let first = play_share(policy.clone(), env_id, bounds[0].clone(), seed, progress, 0);
-        if first.is_err() {
-            progress.stop.store(true, Ordering::Relaxed);
-        }
-        std::iter::once(first)
-            .chain(others.into_iter().map(|h| {
+        let mut results = vec![play_greedy(
+            first,
+            env_id,
+            starts[1],
+            seed,
+            give_up(0).as_ref(),
+        )];
+        for h in handles {
+            results.push(
                 h.join()
-                    .unwrap_or_else(|_| Err("an evaluation thread panicked".into()))
-            }))
-            .collect()
+                    .unwrap_or_else(|_| Err("an evaluation thread panicked".into())),
+            );
+        }
+        results
     });
-    let returns = played.into_iter().collect::<Result<Vec<_>, String>>()?;
-    Ok(progress.result(returns))
+    Ok(combine(results.into_iter().collect::<Result<_, _>>()?))
 }
 
-/// The fewest episodes [`evaluate_greedy_on_threads`] gives a thread of its own.
-const MIN_EPISODES_PER_SHARE: usize = 16;
+/// `env_id`'s description.
+fn env_spec(env_id: &str) -> Result<proxima_envs::EnvSpec, String> {
+    Ok(proxima_envs::make(env_id)
+        .map_err(|e| e.to_string())?
+        .spec()
+        .clone())
+}
 
-/// What the shares of one evaluation know of each other: episodes finished and the sum of
-/// their returns, per share, and whether the evaluation gave up.
-struct Progress {
+/// The highest sum of returns `episodes` episodes not yet started can reach.
+fn part_best(spec: &proxima_envs::EnvSpec, episodes: usize) -> u64 {
+    (episodes as f64 * best_final_return(spec, 0.0, 0)).to_bits()
+}
+
+/// The early stop of one part of an evaluation: every part's highest reachable sum of
+/// returns (f64 bits), each written by its part only, and never rising (a step adds at
+/// most what the bound allowed for it), so a part that reads another's older value reads
+/// a bound that still holds.
+struct GiveUp<'a> {
+    threshold: f64,
+    /// Episodes of the whole evaluation.
     episodes: usize,
-    give_up_below: Option<f64>,
-    /// Per share: the sum of finished returns (f64 bits) and the episodes still running.
-    shares: Vec<(AtomicU64, AtomicUsize)>,
-    stop: AtomicBool,
+    bests: &'a [AtomicU64],
+    part: usize,
 }
 
-impl Progress {
-    fn new(shares: usize, episodes: usize, give_up_below: Option<f64>) -> Self {
-        Self {
-            episodes,
-            give_up_below,
-            shares: (0..shares)
-                .map(|_| (AtomicU64::new(0f64.to_bits()), AtomicUsize::new(usize::MAX)))
-                .collect(),
-            stop: AtomicBool::new(false),
-        }
-    }
-
-    /// Records share `share`'s progress; false when the evaluation is to stop (it gave up,
-    /// or another share failed).
-    fn report(&self, share: usize, finished_sum: f64, remaining: usize, max_return: f64) -> bool {
-        let (sum, left) = &self.shares[share];
-        sum.store(finished_sum.to_bits(), Ordering::Relaxed);
-        left.store(remaining, Ordering::Relaxed);
-        if self.stop.load(Ordering::Relaxed) {
-            return false;
-        }
-        let Some(threshold) = self.give_up_below else {
-            return true;
-        };
-        // A share that has not reported yet counts all of its episodes as running.
-        let (mut best, mut running) = (0.0, 0usize);
-        for (s, (sum, left)) in self.shares.iter().enumerate() {
-            let left = left.load(Ordering::Relaxed);
-            let left = if left == usize::MAX {
-                self.share_len(s)
-            } else {
-                left
-            };
-            best += f64::from_bits(sum.load(Ordering::Relaxed)) + left as f64 * max_return;
-            running += left;
-        }
-        if running > 0 && best / (self.episodes as f64) < threshold {
-            self.stop.store(true, Ordering::Relaxed);
-            return false;
-        }
-        true
-    }
-
-    fn share_len(&self, share: usize) -> usize {
-        let n = self.shares.len();
-        self.episodes * (share + 1) / n - self.episodes * share / n
-    }
-
-    /// The result from every share's returns (`None`: the episode did not finish).
-    fn result(&self, shares: Vec<Vec<Option<f64>>>) -> EvalResult {
-        let all: Vec<Option<f64>> = shares.into_iter().flatten().collect();
-        let complete = all.iter().all(Option::is_some);
-        EvalResult::from_returns(all.into_iter().flatten().collect(), complete)
+impl GiveUp<'_> {
+    /// Records this part's highest reachable sum; whether the whole evaluation's mean can
+    /// no longer reach the threshold.
+    fn hopeless(&self, best_here: f64) -> bool {
+        self.bests[self.part].store(best_here.to_bits(), Ordering::Relaxed);
+        let best: f64 = self
+            .bests
+            .iter()
+            .map(|b| f64::from_bits(b.load(Ordering::Relaxed)))
+            .sum();
+        best / (self.episodes as f64) < self.threshold
     }
 }
 
-/// Plays the episodes `range` of an evaluation seeded `seed` (episode i seeded `seed + i`)
-/// as share `share` of `progress`; an episode's return is `None` if it did not finish.
-fn play_share<P: ActingPolicy>(
+/// The returns of one part of an evaluation: `None` for an episode that was still running
+/// when the evaluation gave up.
+struct Part {
+    returns: Vec<Option<f64>>,
+}
+
+/// One evaluation's result from its parts, in episode order: complete when every episode
+/// finished, else the returns of those that did.
+fn combine(parts: Vec<Part>) -> EvalResult {
+    let all: Vec<Option<f64>> = parts.into_iter().flat_map(|p| p.returns).collect();
+    let complete = all.iter().all(Option::is_some);
+    EvalResult::from_returns(all.into_iter().flatten().collect(), complete)
+}
+
+/// Plays `episodes` greedy episodes (episode i seeded with `seed + i`) until all have
+/// finished or `give_up` finds the evaluation hopeless.
+fn play_greedy<P: ActingPolicy>(
     mut policy: P,
     env_id: &str,
-    range: std::ops::Range<usize>,
+    episodes: usize,
     seed: u64,
-    progress: &Progress,
-    share: usize,
-) -> Result<Vec<Option<f64>>, String> {
-    let episodes = range.len();
-    let mut returns: Vec<Option<f64>> = vec![None; episodes];
-    if episodes == 0 {
-        return Ok(returns);
-    }
+    give_up: Option<&GiveUp<'_>>,
+) -> Result<Part, String> {
     let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
     let dist = policy.arch().action;
     let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
-    let max_return = envs.spec().max_episode_return;
-    envs.reset(Some(seed.wrapping_add(range.start as u64)));
-    let mut remaining = episodes;
+    let spec = envs.spec().clone();
+    envs.reset(Some(seed));
+    let mut returns = vec![None; episodes];
     let mut finished_sum = 0.0;
     let (p, a) = (dist.param_dim(), dist.action_dim());
     let mut params = vec![0f32; episodes * p];
     let mut values = vec![0f32; episodes];
     let mut actions = vec![0f32; episodes * a];
-    while remaining > 0 {
+    // Each env plays one episode: `episode[j]` is the episode env j plays. An env whose
+    // episode ended is dropped from `envs`, so only the episodes still running are stepped
+    // and go through the network (an evaluation lasts as long as its longest episode, up to
+    // the time limit, and most end long before).
+    let mut episode: Vec<usize> = (0..episodes).collect();
+    let mut keep = vec![true; episodes];
+    while !episode.is_empty() {
+        let k = episode.len();
         policy
-            .act_params(envs.observations(), episodes, &mut params, &mut values)
+            .act_params(
+                envs.observations(),
+                k,
+                &mut params[..k * p],
+                &mut values[..k],
+            )
             .map_err(|e| e.to_string())?;
         for (row, action) in params.chunks_exact(p).zip(actions.chunks_exact_mut(a)) {
             dist.greedy(row, action);
         }
         stepper
-            .step(&mut envs, &actions)
+            .step(&mut envs, &actions[..k * a])
             .map_err(|e| e.to_string())?;
-        for ep in envs.finished_episodes() {
-            let slot = &mut returns[ep.env_index];
-            if slot.is_none() {
-                *slot = Some(ep.episode_return);
+        if !envs.finished_episodes().is_empty() {
+            keep[..k].fill(true);
+            for ep in envs.finished_episodes() {
+                keep[ep.env_index] = false;
+                returns[episode[ep.env_index]] = Some(ep.episode_return);
                 finished_sum += ep.episode_return;
-                remaining -= 1;
+            }
+            envs.keep_only(&keep[..k]);
+            let mut flags = keep.iter();
+            episode.retain(|_| *flags.next().unwrap_or(&false));
+        }
+        if let (Some(g), false) = (give_up, episode.is_empty()) {
+            let so_far = envs.returns_so_far();
+            let unfinished_best: f64 = (0..episode.len())
+                .map(|j| best_final_return(&spec, so_far[j], envs.elapsed_steps(j)))
+                .sum();
+            if g.hopeless(finished_sum + unfinished_best) {
+                break;
             }
         }
-        if !progress.report(share, finished_sum, remaining, max_return) {
-            break;
-        }
     }
-    Ok(returns)
+    Ok(Part { returns })
+}
+
+/// The highest return an unfinished episode of `spec`'s environment can end with, given its
+/// return `so_far` after `elapsed` steps: each remaining step (up to the time limit) adds at
+/// most the highest reward, and nothing when that is negative (the episode may end at
+/// once); no episode exceeds the environment's highest return. On CartPole-v1 (reward 1)
+/// that is 500 whatever the episode did; on Acrobot-v1, MountainCar-v0 and Pendulum-v1
+/// (no positive reward) it is the return so far.
+pub fn best_final_return(spec: &proxima_envs::EnvSpec, so_far: f64, elapsed: u32) -> f64 {
+    let steps_left = spec.max_episode_steps.saturating_sub(elapsed);
+    let gain = match steps_left {
+        0 => 0.0,
+        n => n as f64 * spec.reward_range.1.max(0.0),
+    };
+    (so_far + gain).min(spec.max_episode_return)
 }
 
 /// [`evaluate_greedy`] over `episodes`, and when that reaches `threshold` and `confirm`
@@ -274,52 +301,43 @@ pub fn evaluate_solved<P: ActingPolicy>(
     threshold: f64,
     confirm: usize,
 ) -> Result<EvalResult, String> {
-    judge(
-        |n, s, g| evaluate_greedy(&mut *policy, env_id, n, s, g),
-        episodes,
-        seed,
-        give_up_below,
-        threshold,
-        confirm,
-    )
+    let result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
+    with_confirmation(result, seed, threshold, confirm, |n, s| {
+        evaluate_greedy(&mut *policy, env_id, n, s, Some(threshold))
+    })
 }
 
-/// [`evaluate_solved`] with each evaluation played on up to `threads` threads
-/// ([`evaluate_greedy_on_threads`]): the same verdict, sooner.
-#[allow(clippy::too_many_arguments)]
-pub fn evaluate_solved_on_threads<P: ActingPolicy + Clone + Send>(
-    policy: &P,
+/// [`evaluate_solved`] with the confirmation's episodes shared out among `policies`
+/// (copies of one policy, each on a thread of its own: [`evaluate_greedy_split`]). The first
+/// evaluation runs on `policies[0]` alone: in a run it overlaps the learner's next update,
+/// while the confirmation is waited for.
+pub fn evaluate_solved_split<P: ActingPolicy + Send>(
+    policies: &mut [P],
     env_id: &str,
     episodes: usize,
     seed: u64,
     give_up_below: Option<f64>,
     threshold: f64,
     confirm: usize,
-    threads: usize,
 ) -> Result<EvalResult, String> {
-    judge(
-        |n, s, g| evaluate_greedy_on_threads(policy, env_id, n, s, g, threads),
-        episodes,
-        seed,
-        give_up_below,
-        threshold,
-        confirm,
-    )
+    let first = policies.first_mut().ok_or("an evaluation needs a policy")?;
+    let result = evaluate_greedy(first, env_id, episodes, seed, give_up_below)?;
+    with_confirmation(result, seed, threshold, confirm, |n, s| {
+        evaluate_greedy_split(policies, env_id, n, s, Some(threshold))
+    })
 }
 
-/// The solved rule: `greedy(episodes, seed, give_up_below)`, then the confirmation.
-fn judge(
-    mut greedy: impl FnMut(usize, u64, Option<f64>) -> Result<EvalResult, String>,
-    episodes: usize,
+/// `result` with the mean of its confirmation (`confirm` episodes played by `play` from a
+/// seed far from the first evaluation's) when it reached `threshold` and one is asked for.
+fn with_confirmation(
+    mut result: EvalResult,
     seed: u64,
-    give_up_below: Option<f64>,
     threshold: f64,
     confirm: usize,
+    play: impl FnOnce(usize, u64) -> Result<EvalResult, String>,
 ) -> Result<EvalResult, String> {
-    let mut result = greedy(episodes, seed, give_up_below)?;
     if confirm > 0 && result.solved(threshold) {
-        // Seeds far from the first evaluation's.
-        let c = greedy(confirm, seed ^ (1 << 62), Some(threshold))?;
+        let c = play(confirm, seed ^ (1 << 62))?;
         result.confirm_mean = Some(if c.complete { c.mean } else { f64::NAN });
     }
     Ok(result)
@@ -342,6 +360,182 @@ pub fn rolling_mean(xs: &[f64], n_trials: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proxima_policy::{
+        ActionDistribution, Activation, HostPolicy, InitScheme, PolicyArch, PolicyError,
+    };
+
+    /// A host policy that counts the rows it was asked to act on, and its calls.
+    struct Counting {
+        policy: HostPolicy,
+        rows: usize,
+        calls: usize,
+    }
+
+    impl ActingPolicy for Counting {
+        fn arch(&self) -> &PolicyArch {
+            self.policy.arch()
+        }
+        fn act(
+            &mut self,
+            obs: &[f32],
+            n: usize,
+            train: bool,
+            params_out: &mut [f32],
+            values_out: &mut [f32],
+        ) -> Result<(), PolicyError> {
+            self.rows += n;
+            self.calls += 1;
+            self.policy.act(obs, n, train, params_out, values_out)
+        }
+    }
+
+    /// A policy for `obs_dim` observations and `num_actions` actions whose weights are
+    /// `scale` times a fixed pseudo-random pattern (0: all zero).
+    fn policy(obs_dim: usize, num_actions: usize, scale: f32) -> Counting {
+        let arch = PolicyArch {
+            obs_dim,
+            action: ActionDistribution::Categorical { num_actions },
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
+            normalize_observations: false,
+        };
+        let mut policy = HostPolicy::new(&arch).unwrap();
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                scale * ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5)
+            })
+            .collect();
+        policy.load_flat(&flat).unwrap();
+        Counting {
+            policy,
+            rows: 0,
+            calls: 0,
+        }
+    }
+
+    /// Episodes played together give each episode's return alone, and only the episodes
+    /// still running go through the network: the rows acted on are the episodes' lengths.
+    #[test]
+    fn many_episodes_at_once_equal_each_alone_and_only_running_ones_act() {
+        let mut p = policy(4, 2, 4.0);
+        let together = evaluate_greedy(&mut p, "CartPole-v1", 12, 30, None).unwrap();
+        assert!(together.complete);
+        let lengths: f64 = together.returns.iter().sum(); // CartPole: return = length
+        assert_eq!(p.rows as f64, lengths);
+        let longest = together.returns.iter().copied().fold(0.0, f64::max);
+        assert_eq!(p.calls as f64, longest);
+        assert!(
+            together.min < together.max,
+            "the test needs episodes of different lengths: {together:?}"
+        );
+        for (i, r) in together.returns.iter().enumerate() {
+            let alone = evaluate_greedy(&mut p, "CartPole-v1", 1, 30 + i as u64, None).unwrap();
+            assert_eq!(alone.returns, vec![*r], "episode {i}");
+        }
+    }
+
+    /// Acrobot's rewards are -1 or 0, so an episode still running after t steps ends at -t
+    /// or below: a policy that never swings up is given up after 101 steps against -100
+    /// (the environment's highest return, 0, alone would have played all 500).
+    #[test]
+    fn a_hopeless_acrobot_evaluation_stops_once_the_threshold_is_out_of_reach() {
+        let mut p = policy(6, 3, 0.0);
+        let full = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, None).unwrap();
+        assert!(full.complete && full.max == -500.0, "{full:?}");
+        p.calls = 0;
+        let given_up = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, Some(-100.0)).unwrap();
+        assert!(!given_up.complete && given_up.returns.is_empty());
+        assert_eq!(p.calls, 101);
+        // Just reachable: -500 is the mean, so nothing may stop it early.
+        let reachable = evaluate_greedy(&mut p, "Acrobot-v1", 100, 5, Some(-500.0)).unwrap();
+        assert_eq!(reachable, full);
+    }
+
+    /// Shared out among threads, an evaluation gives the same returns in the same order;
+    /// a hopeless one is given up on by every part, on the bound of all parts together.
+    #[test]
+    fn an_evaluation_shared_out_among_threads_is_the_same_evaluation() {
+        let alone = evaluate_greedy(&mut policy(4, 2, 4.0), "CartPole-v1", 13, 30, None).unwrap();
+        let mut copies: Vec<Counting> = (0..3).map(|_| policy(4, 2, 4.0)).collect();
+        let split = evaluate_greedy_split(&mut copies, "CartPole-v1", 13, 30, None).unwrap();
+        assert_eq!(split, alone);
+        // 4 + 4 + 5 episodes: each copy played its share.
+        assert!(copies.iter().all(|c| c.calls > 0));
+        let reached = evaluate_greedy_split(&mut copies, "CartPole-v1", 13, 30, Some(alone.mean));
+        assert_eq!(reached.unwrap(), alone);
+
+        let mut zero: Vec<Counting> = (0..3).map(|_| policy(6, 3, 0.0)).collect();
+        let hopeless =
+            evaluate_greedy_split(&mut zero, "Acrobot-v1", 100, 5, Some(-100.0)).unwrap();
+        assert!(
+            !hopeless.complete && hopeless.returns.is_empty(),
+            "{hopeless:?}"
+        );
+        // A part of 33 episodes at -t each makes the mean -0.33 t even if the other parts
+        // have not started: hopeless after 303 steps at the latest, in every part.
+        for c in &zero {
+            assert!(c.calls <= 304, "{}", c.calls);
+        }
+        // With one copy, the split evaluation is the plain one, step for step.
+        let mut one = vec![policy(6, 3, 0.0)];
+        evaluate_greedy_split(&mut one, "Acrobot-v1", 100, 5, Some(-100.0)).unwrap();
+        assert_eq!(one[0].calls, 101);
+    }
+
+    /// A Gaussian policy on Pendulum-v1 (every episode runs to the time limit): the split
+    /// evaluation is the plain one, and the early stop on the returns so far (no reward is
+    /// positive) gives up on a threshold well above the mean before the episodes end.
+    #[test]
+    fn a_gaussian_evaluation_split_or_not_is_the_same() {
+        let arch = PolicyArch {
+            obs_dim: 3,
+            action: ActionDistribution::DiagGaussian { action_dim: 1 },
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
+            normalize_observations: false,
+        };
+        let mut p = HostPolicy::new(&arch).unwrap();
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.1)
+            .collect();
+        p.load_flat(&flat).unwrap();
+        let alone = evaluate_greedy(&mut p.clone(), "Pendulum-v1", 9, 3, None).unwrap();
+        let mut copies = vec![p.clone(), p.clone()];
+        let split = evaluate_greedy_split(&mut copies, "Pendulum-v1", 9, 3, None).unwrap();
+        assert_eq!(split, alone);
+        // Every episode ends at step 200 together, each last step costing up to 16.3: a
+        // threshold 50 above the mean is out of reach a few steps before the end.
+        let above = evaluate_greedy(&mut p, "Pendulum-v1", 9, 3, Some(alone.mean + 50.0)).unwrap();
+        assert!(!above.complete && above.returns.is_empty(), "{above:?}");
+    }
+
+    #[test]
+    fn best_final_returns_by_hand() {
+        let spec = |id| proxima_envs::make(id).unwrap().spec().clone();
+        // CartPole: 1 per step up to 500.
+        assert_eq!(best_final_return(&spec("CartPole-v1"), 10.0, 10), 500.0);
+        // No positive reward: the return so far.
+        assert_eq!(best_final_return(&spec("Acrobot-v1"), -37.0, 37), -37.0);
+        assert_eq!(best_final_return(&spec("MountainCar-v0"), -37.0, 37), -37.0);
+        assert_eq!(best_final_return(&spec("Pendulum-v1"), -812.5, 40), -812.5);
+        // The goal's 100 once at most.
+        let mcc = spec("MountainCarContinuous-v0");
+        assert_eq!(best_final_return(&mcc, -3.0, 10), 100.0);
+        // At the time limit nothing more comes.
+        assert_eq!(best_final_return(&mcc, -3.0, mcc.max_episode_steps), -3.0);
+    }
 
     #[test]
     fn rolling_mean_by_hand() {
@@ -361,79 +555,6 @@ mod tests {
         assert!(!r.solved(475.0));
         r.confirm_mean = Some(476.0);
         assert!(r.solved(475.0));
-    }
-
-    fn cartpole_policy(weight_seed: u64) -> proxima_policy::HostPolicy {
-        use proxima_policy::{ActionDistribution, Activation, InitScheme, PolicyArch};
-        let arch = PolicyArch {
-            obs_dim: 4,
-            action: ActionDistribution::Categorical { num_actions: 2 },
-            hidden: 16,
-            activation: Activation::Tanh,
-            dropout: 0.0,
-            shared_backbone: false,
-            init: InitScheme::Orthogonal,
-            log_std_init: 0.0,
-            normalize_observations: false,
-        };
-        let mut policy = proxima_policy::HostPolicy::new(&arch).unwrap();
-        // Weights from a small LCG: episodes of varied lengths, not all the same.
-        let mut x = weight_seed;
-        let flat: Vec<f32> = (0..arch.num_params())
-            .map(|_| {
-                x = x
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0
-            })
-            .collect();
-        policy.load_flat(&flat).unwrap();
-        policy
-    }
-
-    #[test]
-    fn on_threads_gives_the_same_returns_in_the_same_order() {
-        for weight_seed in [1, 2, 3] {
-            let policy = cartpole_policy(weight_seed);
-            let one = evaluate_greedy(policy.clone(), "CartPole-v1", 50, 7, None).unwrap();
-            let lengths: std::collections::BTreeSet<u64> =
-                one.returns.iter().map(|r| *r as u64).collect();
-            assert!(lengths.len() > 1, "the episodes differ: {:?}", one.returns);
-            for threads in [2, 3] {
-                let split =
-                    evaluate_greedy_on_threads(&policy, "CartPole-v1", 50, 7, None, threads)
-                        .unwrap();
-                assert_eq!(split, one, "weights {weight_seed}, {threads} threads");
-            }
-        }
-    }
-
-    #[test]
-    fn on_threads_gives_up_as_one_thread_does_and_only_when_it_must() {
-        let policy = cartpole_policy(1);
-        let one = evaluate_greedy(policy.clone(), "CartPole-v1", 64, 3, None).unwrap();
-        assert!(one.complete);
-        // A threshold far above the true mean is out of reach once some episodes have
-        // ended short: both give up. One at the true mean must be played out to the end.
-        for (threshold, gives_up) in [(400.0, true), (one.mean, false)] {
-            let single =
-                evaluate_greedy(policy.clone(), "CartPole-v1", 64, 3, Some(threshold)).unwrap();
-            let split =
-                evaluate_greedy_on_threads(&policy, "CartPole-v1", 64, 3, Some(threshold), 2)
-                    .unwrap();
-            assert_eq!(single.complete, !gives_up, "threshold {threshold}");
-            assert_eq!(split.complete, !gives_up, "threshold {threshold}");
-            assert_eq!(split.solved(threshold), single.solved(threshold));
-            if gives_up {
-                // The episodes that finished are some of the 64, with their own returns.
-                assert!(split.returns.len() < 64);
-                for r in &split.returns {
-                    assert!(one.returns.contains(r));
-                }
-            } else {
-                assert_eq!(split.returns, one.returns);
-            }
-        }
     }
 
     #[test]

@@ -142,21 +142,21 @@ pub fn write_plots(run_dir: &Path, reward_threshold: f64) -> Result<Vec<PathBuf>
     let paths = [TRAIN_RETURNS_PNG, TEST_RETURNS_PNG, LOSSES_PNG].map(|f| run_dir.join(f));
     register_fonts()?;
     let with_path = |p: &Path, e: String| format!("{}: {e}", p.display());
-    // One thread per plot: drawing and PNG encoding are each 5-15 ms, and they run at the
-    // end of a run, when the actors have stopped and the cores are free.
-    let (data, paths_ref) = (&data, &paths);
-    std::thread::scope(|s| {
-        let train = s.spawn(move || draw_train_returns(&paths_ref[0], data, reward_threshold));
-        let test = s.spawn(move || draw_test_returns(&paths_ref[1], data, reward_threshold));
-        let losses = draw_losses(&paths_ref[2], data);
+    // The three at once (drawing and compressing each takes ~10 ms, at the end of a run
+    // whose command is timed): two on threads of their own, the third here.
+    let results = std::thread::scope(|s| {
         let joined = |h: std::thread::ScopedJoinHandle<'_, Result<(), String>>| {
             h.join()
-                .unwrap_or_else(|_| Err("the drawing thread panicked".into()))
+                .unwrap_or_else(|_| Err("drawing the plot panicked".into()))
         };
-        joined(train).map_err(|e| with_path(&paths_ref[0], e))?;
-        joined(test).map_err(|e| with_path(&paths_ref[1], e))?;
-        losses.map_err(|e| with_path(&paths_ref[2], e))
-    })?;
+        let train = s.spawn(|| draw_train_returns(&paths[0], &data, reward_threshold));
+        let test = s.spawn(|| draw_test_returns(&paths[1], &data, reward_threshold));
+        let losses = draw_losses(&paths[2], &data);
+        [joined(train), joined(test), losses]
+    });
+    for (result, path) in results.into_iter().zip(&paths) {
+        result.map_err(|e| with_path(path, e))?;
+    }
     Ok(paths.to_vec())
 }
 
