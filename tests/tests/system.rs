@@ -248,6 +248,9 @@ fn actor_with_id_outside_the_spec_is_refused() {
             .arg("--run-dir")
             .arg(dir.path()),
     );
+    // --quiet: on a loaded machine the learner's start (libtorch) can take over a second,
+    // and the actor's progress notice "waiting for the learner" would precede the refusal
+    // (a flake seen once in four full runs); the refusal itself is what must be one line.
     let bad = run_cmd(Command::new(bin("actor")).args([
         "--run",
         &run,
@@ -255,6 +258,7 @@ fn actor_with_id_outside_the_spec_is_refused() {
         "5",
         "--learner-timeout",
         "30",
+        "--quiet",
     ]));
     assert_eq!(bad.code(), Some(2), "{}", bad.stderr);
     assert!(
