@@ -14,7 +14,8 @@
 //! [`crate::fused`] (the same arithmetic with actor and critic fused, on the CPU) does not
 //! cover: a shared backbone, a CUDA device; the autograd path
 //! stays the specification (the tests below hold the two equal for every option) and
-//! covers dropout.
+//! covers dropout and the Gaussian policies [`crate::fused`] does not (a shared backbone,
+//! CUDA).
 
 use crate::config::{PpoConfig, Reduction, ValueLossKind};
 use crate::loss;
@@ -504,9 +505,16 @@ mod tests {
         cfg.dropout = 0.1;
         let policy = Policy::new(&cfg.policy_arch(4, CATEGORICAL), Device::Cpu).unwrap();
         assert!(!PpoUpdater::new(policy, &cfg).uses_analytic_gradient());
-        // A Gaussian policy (continuous actions) takes the autograd gradient too.
-        let cfg = PpoConfig::fast();
+        // A Gaussian policy (continuous actions) takes the fused step where that covers it
+        // (separate networks on the CPU), autograd otherwise: the unfused closed form is
+        // categorical only.
+        let mut cfg = PpoConfig::fast();
         let gaussian = ActionDistribution::DiagGaussian { action_dim: 2 };
+        let policy = Policy::new(&cfg.policy_arch(4, gaussian), Device::Cpu).unwrap();
+        let updater = PpoUpdater::new(policy, &cfg);
+        assert!(updater.uses_fused_step());
+        assert!(!updater.without_fusion().uses_analytic_gradient());
+        cfg.shared_backbone = true;
         let policy = Policy::new(&cfg.policy_arch(4, gaussian), Device::Cpu).unwrap();
         assert!(!PpoUpdater::new(policy, &cfg).uses_analytic_gradient());
     }

@@ -9,7 +9,7 @@ use proxima_policy::ActionDistribution;
 use tch::{Kind, Tensor};
 
 /// `ln(2 pi) / 2`.
-const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+pub(crate) const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
 
 /// `log pi(a | s)` `[B]` and the entropy `[B]` of each row's distribution.
 pub fn log_prob_and_entropy(

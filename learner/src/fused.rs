@@ -1,12 +1,16 @@
 //! The closed-form gradient step of [`crate::analytic`] with the actor and the critic side
 //! by side, for the CPU: each layer of both networks is one batched matmul (batch 2), the
 //! loss, the activations' backward pass, gradient clipping and Adam are plain loops over the
-//! tensors' memory, and every work buffer is made once per minibatch size.
+//! tensors' memory, and every work buffer is made once per minibatch size. It covers both
+//! action distributions: the categorical policy's logits and the diagonal Gaussian's mean
+//! are the actor head's outputs, and the Gaussian's state-independent `log_std` is one more
+//! parameter tensor of its own (its gradient summed over the minibatch, Adam over it too).
 //!
 //! Why: at the fast preset's sizes a step of [`crate::analytic::AnalyticGrad`] is about 75
-//! libtorch calls of a few microseconds each, and its matmuls are a third of its time. Here
-//! a step is 10 libtorch calls (8 batched matmuls and 2 in-place activations); what the
-//! other calls did costs a few microseconds as loops over a few thousand floats.
+//! libtorch calls of a few microseconds each, and its matmuls are a third of its time (the
+//! Gaussian policy, which the unfused closed form does not cover, takes autograd: more
+//! still). Here a step is 10 libtorch calls (8 batched matmuls and 2 in-place activations);
+//! what the other calls did costs a few microseconds as loops over a few thousand floats.
 //!
 //! The network's parameters stay where they are, in the policy's flat buffer in
 //! [`proxima_policy::PolicyArch::layout`] order (what the actors, checkpoints and PyTorch
@@ -18,6 +22,7 @@
 
 use crate::analytic::{Minibatch, Term};
 use crate::config::{PpoConfig, Reduction, ValueLossKind};
+use crate::distribution::HALF_LN_2PI;
 use crate::network::Policy;
 use crate::optim::FlatAdam;
 use proxima_policy::{ActionDistribution, Activation, OBS_NORM_CLIP, OBS_NORM_EPSILON};
@@ -81,30 +86,35 @@ impl Work {
     }
 }
 
-/// Layer indices into [`FusedStep::weights`]: `[w1, b1, w2, b2, w3, b3]`.
+/// Layer indices into [`FusedStep::weights`]: `[w1, b1, w2, b2, w3, b3]`, then the
+/// Gaussian's `log_std` `[a]` (actor only, not in the matmuls) where the policy has one.
 const W1: usize = 0;
 const B1: usize = 1;
 const W2: usize = 2;
 const B2: usize = 3;
 const W3: usize = 4;
 const B3: usize = 5;
+const LOG_STD: usize = 6;
 
 /// The fused gradient step of one network (see the module comment).
 pub struct FusedStep {
     activation: Activation,
     obs_dim: usize,
     hidden: usize,
-    /// Actions of the categorical policy: the actor head's width, which the critic's is
-    /// padded to.
+    /// The actor head's width (the categorical policy's actions, the Gaussian's action
+    /// dimensions), which the critic's is padded to.
     actions: usize,
+    /// Whether the policy is the diagonal Gaussian (else categorical).
+    gaussian: bool,
     /// Flat-buffer offsets of `obs_rms.mean` and `.var`, when the policy normalises.
     obs_rms: Option<(usize, usize)>,
-    /// `[2, h, d]`, `[2, 1, h]`, `[2, h, h]`, `[2, 1, h]`, `[2, a, h]`, `[2, 1, a]`.
-    weights: [Tensor; 6],
-    /// `weights[W1..]` transposed `[2, in, out]` (views), at the weights' indices.
+    /// `[2, h, d]`, `[2, 1, h]`, `[2, h, h]`, `[2, 1, h]`, `[2, a, h]`, `[2, 1, a]`, and
+    /// for the Gaussian `log_std` `[a]`.
+    weights: Vec<Tensor>,
+    /// `weights[W1..=B3]` transposed `[2, in, out]` (views), at the weights' indices.
     weights_t: [Tensor; 6],
     /// Gradients, shaped and arranged as `weights`.
-    grads: [Tensor; 6],
+    grads: Vec<Tensor>,
     segments: Vec<Segment>,
     /// One per minibatch size met (an epoch has at most two: full and the remainder).
     work: Vec<Work>,
@@ -136,23 +146,20 @@ fn column(t: &Tensor) -> Tensor {
 }
 
 impl FusedStep {
-    /// Whether this step covers `policy`: a categorical policy with a separate actor and
-    /// critic, no dropout, on the CPU (everything else keeps [`crate::analytic`] or autograd).
+    /// Whether this step covers `policy`: a categorical or diagonal Gaussian policy with a
+    /// separate actor and critic, no dropout, on the CPU (everything else keeps
+    /// [`crate::analytic`] or autograd).
     pub fn supports(policy: &Policy) -> bool {
         let arch = policy.arch();
-        arch.dropout == 0.0
-            && arch.action.is_discrete()
-            && !arch.shared_backbone
-            && policy.device() == Device::Cpu
+        arch.dropout == 0.0 && !arch.shared_backbone && policy.device() == Device::Cpu
     }
 
     /// The step for `policy` (one that [`FusedStep::supports`]), its weights copied in.
     pub fn new(policy: &Policy) -> Self {
         let arch = policy.arch();
-        let ActionDistribution::Categorical { num_actions } = arch.action else {
-            panic!("FusedStep needs a categorical policy");
-        };
-        let (d, h, a) = (arch.obs_dim as i64, arch.hidden as i64, num_actions as i64);
+        let gaussian = matches!(arch.action, ActionDistribution::DiagGaussian { .. });
+        let heads = arch.action.head_outputs();
+        let (d, h, a) = (arch.obs_dim as i64, arch.hidden as i64, heads as i64);
         let opts = (Kind::Float, Device::Cpu);
         let shapes: [[i64; 3]; 6] = [
             [2, h, d],
@@ -162,8 +169,14 @@ impl FusedStep {
             [2, a, h],
             [2, 1, a],
         ];
-        let weights = shapes.map(|s| Tensor::zeros(s, opts));
-        let grads = shapes.map(|s| Tensor::zeros(s, opts));
+        let tensors = || -> Vec<Tensor> {
+            let mut v: Vec<Tensor> = shapes.iter().map(|s| Tensor::zeros(s, opts)).collect();
+            if gaussian {
+                v.push(Tensor::zeros([a], opts));
+            }
+            v
+        };
+        let (weights, grads) = (tensors(), tensors());
         let weights_t = std::array::from_fn(|i| {
             if i % 2 == 0 {
                 weights[i].transpose(1, 2)
@@ -188,6 +201,14 @@ impl FusedStep {
                 }
             }
         }
+        if let Some(i) = idx.log_std {
+            segments.push(Segment {
+                tensor: LOG_STD,
+                fused: 0,
+                flat: layout[i].offset,
+                len: layout[i].len,
+            });
+        }
         let obs_rms = idx
             .obs_rms
             .map(|i| (layout[i].offset, layout[i + 1].offset));
@@ -195,7 +216,8 @@ impl FusedStep {
             activation: arch.activation,
             obs_dim: arch.obs_dim,
             hidden: arch.hidden,
-            actions: num_actions,
+            actions: heads,
+            gaussian,
             obs_rms,
             weights,
             weights_t,
@@ -309,7 +331,8 @@ impl FusedStep {
         self.activate(&mut w.h2.shallow_clone());
         let _ = self.weights[B3].baddbmm_out(&w.out, &w.h2, &wt[W3]);
 
-        // The loss and its gradient with respect to the logits and the value, row by row.
+        // The loss and its gradient with respect to the head (logits or the Gaussian's mean),
+        // the log-std and the value, row by row.
         let terms = self.loss_rows(w, mb, cfg, measure, b, a);
 
         // Backward: five batched matmuls; activations and bias sums as loops.
@@ -324,8 +347,12 @@ impl FusedStep {
         terms.map(|t| Tensor::from_slice(&t))
     }
 
-    /// The loss's gradient with respect to `out` into `dout` and the head biases' gradient
-    /// (the closed form of [`crate::analytic`], per row); the loss terms when `measure`.
+    /// The loss's gradient with respect to `out` into `dout`, the head biases' gradient and
+    /// the Gaussian's `log_std` gradient (the closed form of [`crate::analytic`], per row;
+    /// for the Gaussian, `d log pi / d mean = z / s` and `d log pi / d log_std = z^2 - 1`
+    /// with `z = (x - mean) / s`, `s = exp(log_std)`, and the entropy
+    /// `sum log_std + a (1/2 + ln(2 pi)/2)`, whose gradient is 1 per component and row);
+    /// the loss terms when `measure`.
     fn loss_rows(
         &self,
         w: &Work,
@@ -352,9 +379,35 @@ impl FusedStep {
         );
         let (blp, adv, ret, old) = (floats(&blp), floats(&adv), floats(&ret), floats(&old));
         let actions = column(&mb.actions);
-        debug_assert_eq!(actions.kind(), Kind::Int64);
-        // SAFETY: a contiguous int64 CPU tensor of b elements.
-        let actions = unsafe { std::slice::from_raw_parts(actions.data_ptr() as *const i64, b) };
+        // Categorical actions are int64 indices `[b]`, Gaussian ones f32 `[b, a]`.
+        let (indices, continuous): (&[i64], &[f32]) = if self.gaussian {
+            assert_eq!(actions.kind(), Kind::Float, "Gaussian actions are f32");
+            assert_eq!(
+                actions.numel(),
+                b * a,
+                "Gaussian actions are [b, action_dim]"
+            );
+            (&[], floats(&actions))
+        } else {
+            assert_eq!(actions.kind(), Kind::Int64, "categorical actions are int64");
+            assert_eq!(actions.numel(), b, "categorical actions are [b]");
+            // SAFETY: a contiguous int64 CPU tensor of b elements (checked above).
+            let i = unsafe { std::slice::from_raw_parts(actions.data_ptr() as *const i64, b) };
+            (i, &[])
+        };
+        // The Gaussian's log-std terms, the same on every row: `1 / s` and the entropy; and
+        // the log-std gradient's sum over rows (in f64: b terms of either sign).
+        let (mut inv_std, mut gaussian_entropy) = (vec![0f32; a], 0f32);
+        let mut g_log_std = vec![0f64; a];
+        let log_std: &[f32] = if self.gaussian {
+            floats(&self.weights[LOG_STD])
+        } else {
+            &[]
+        };
+        for (inv, &ls) in inv_std.iter_mut().zip(log_std) {
+            *inv = (-ls).exp();
+            gaussian_entropy += ls + (0.5 + HALF_LN_2PI) as f32;
+        }
         let eps = cfg.epsilon as f32;
         let policy_scale = per_sample(cfg.policy_loss_reduction);
         let minus_scale = policy_scale as f32;
@@ -381,36 +434,61 @@ impl FusedStep {
         };
         // Sums of the terms, when measuring: surrogate, entropy, value loss, KL, clipped.
         let mut sums = [0f64; 5];
-        let mut log_p = vec![0f32; a];
+        // Per row: the categorical log-probabilities, or the Gaussian's z.
+        let mut scratch = vec![0f32; a];
         let (mut gb_actor, mut gb_value) = (vec![0f32; a], 0f32);
         for row in 0..b {
-            let logits = &out[row * a..(row + 1) * a];
-            let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let lse = max + logits.iter().map(|l| (l - max).exp()).sum::<f32>().ln();
-            let mut entropy = 0f32;
-            for j in 0..a {
-                log_p[j] = logits[j] - lse;
-                entropy -= log_p[j].exp() * log_p[j];
-            }
-            let taken = actions[row] as usize;
-            let log_ratio = log_p[taken] - blp[row];
+            let head = &out[row * a..(row + 1) * a];
+            let (new_log_prob, entropy) = if self.gaussian {
+                let x = &continuous[row * a..(row + 1) * a];
+                // Term by term in the order of `crate::distribution` (the ratio amplifies
+                // rounding, and the surrogate's sum cancels).
+                let mut log_prob = 0f32;
+                for j in 0..a {
+                    let z = (x[j] - head[j]) * inv_std[j];
+                    scratch[j] = z;
+                    log_prob += z * z * -0.5 - log_std[j] - HALF_LN_2PI as f32;
+                }
+                (log_prob, gaussian_entropy)
+            } else {
+                let max = head.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let lse = max + head.iter().map(|l| (l - max).exp()).sum::<f32>().ln();
+                let mut entropy = 0f32;
+                for j in 0..a {
+                    scratch[j] = head[j] - lse;
+                    entropy -= scratch[j].exp() * scratch[j];
+                }
+                (scratch[indices[row] as usize], entropy)
+            };
+            let log_ratio = new_log_prob - blp[row];
             let ratio = log_ratio.exp();
             let unclipped = ratio * adv[row];
             let clipped = ratio.clamp(1.0 - eps, 1.0 + eps) * adv[row];
+            // d loss / d log pi(a|s) is -g.
             let g = if unclipped <= clipped {
                 unclipped * minus_scale
             } else {
                 0.0
             };
             let dl = &mut dout[row * a..(row + 1) * a];
-            for j in 0..a {
-                let p = log_p[j].exp();
-                let onehot = if j == taken { 1.0 } else { 0.0 };
-                dl[j] = (p - onehot) * g;
-                if entropy_on {
-                    dl[j] += p * ((log_p[j] + entropy) * entropy_scale);
+            if self.gaussian {
+                for j in 0..a {
+                    let z = scratch[j];
+                    dl[j] = -g * z * inv_std[j];
+                    g_log_std[j] -= (g * (z * z - 1.0)) as f64;
+                    gb_actor[j] += dl[j];
                 }
-                gb_actor[j] += dl[j];
+            } else {
+                let taken = indices[row] as usize;
+                for j in 0..a {
+                    let p = scratch[j].exp();
+                    let onehot = if j == taken { 1.0 } else { 0.0 };
+                    dl[j] = (p - onehot) * g;
+                    if entropy_on {
+                        dl[j] += p * ((scratch[j] + entropy) * entropy_scale);
+                    }
+                    gb_actor[j] += dl[j];
+                }
             }
 
             let v = out[(b + row) * a];
@@ -449,6 +527,17 @@ impl FusedStep {
         }
         gb3[..a].copy_from_slice(&gb_actor);
         gb3[a] = gb_value;
+        if self.gaussian {
+            // The entropy bonus's gradient, 1 per component and row, scaled.
+            let bonus = if entropy_on {
+                entropy_scale as f64 * b as f64
+            } else {
+                0.0
+            };
+            for (g, &sum) in floats_mut(&self.grads[LOG_STD]).iter_mut().zip(&g_log_std) {
+                *g = (sum - bonus) as f32;
+            }
+        }
         measure.then(|| {
             let reduce = |sum: f64, r: Reduction| match r {
                 Reduction::Mean => sum / b as f64,
@@ -562,18 +651,30 @@ mod tests {
     use crate::update::{autograd_loss_and_grad, PpoUpdater};
 
     const OBS: i64 = 4;
-    const ACTIONS: i64 = 3;
+    const CATEGORICAL: ActionDistribution = ActionDistribution::Categorical { num_actions: 3 };
+    const GAUSSIAN: ActionDistribution = ActionDistribution::DiagGaussian { action_dim: 2 };
 
     /// A minibatch of `b` random samples with behavior log-probabilities near the policy's
     /// own (ratios on both sides of the clip range) and old values near its predictions
-    /// (the value clip bites on some).
+    /// (the value clip bites on some). Gaussian actions are drawn around the mean at
+    /// 1.5 standard deviations, so that `z^2 - 1` takes both signs.
     fn minibatch(policy: &Policy, b: i64, seed: i64) -> Minibatch {
         tch::manual_seed(seed);
         let opts = (Kind::Float, Device::Cpu);
         let obs = Tensor::randn([b, OBS], opts) * 2.0 + 0.5;
-        let actions = Tensor::randint(ACTIONS, [b], (Kind::Int64, Device::Cpu));
-        let (logits, values) = tch::no_grad(|| policy.forward(&obs, false));
-        let own = crate::loss::log_prob(&logits, &actions);
+        let dist = policy.arch().action;
+        let (params, values) = tch::no_grad(|| policy.forward(&obs, false));
+        let actions = match dist {
+            ActionDistribution::Categorical { num_actions } => {
+                Tensor::randint(num_actions as i64, [b], (Kind::Int64, Device::Cpu))
+            }
+            ActionDistribution::DiagGaussian { action_dim } => {
+                let d = action_dim as i64;
+                let (mean, log_std) = (params.narrow(1, 0, d), params.narrow(1, d, d));
+                mean + log_std.exp() * Tensor::randn([b, d], opts) * 1.5
+            }
+        };
+        let own = crate::distribution::log_prob(dist, &params, &actions);
         Minibatch {
             behavior_log_probs: own + (Tensor::rand([b], opts) - 0.5) * 1.2,
             actions_onehot: None,
@@ -585,193 +686,240 @@ mod tests {
         }
     }
 
+    /// A fresh policy for `cfg` on `dist`; a Gaussian one gets a log-std of different
+    /// components (not the constant initial value), so that its gradient differs by
+    /// component.
+    fn policy(cfg: &PpoConfig, dist: ActionDistribution, seed: i64) -> Policy {
+        tch::manual_seed(seed);
+        let policy = Policy::new(&cfg.policy_arch(OBS as usize, dist), Device::Cpu).unwrap();
+        if let Some(i) = policy.arch().layer_indices().log_std {
+            let at = policy.layout()[i].clone();
+            let _ = policy
+                .flat()
+                .narrow(0, at.offset as i64, at.len as i64)
+                .copy_(&Tensor::from_slice(&[-0.4f32, 0.3]));
+        }
+        policy
+    }
+
     fn max_abs(t: &Tensor) -> f64 {
         t.abs().max().double_value(&[])
     }
 
-    /// Every option the fused step covers, against autograd on the same minibatch (the
-    /// specification): gradients and loss terms agree to float rounding.
+    /// Every option the fused step covers, for both distributions, against autograd on the
+    /// same minibatch (the specification): gradients and loss terms agree to float
+    /// rounding; the Gaussian's log-std gradient (two floats among thousands) also on its
+    /// own scale.
     #[test]
     fn gradient_matches_autograd_for_every_option() {
         let mut cases = 0;
-        for normalize in [false, true] {
-            for activation in [Activation::Tanh, Activation::Relu] {
-                for value_loss in [ValueLossKind::Mse, ValueLossKind::SmoothL1] {
-                    for clip_value_loss in [false, true] {
-                        for entropy_coefficient in [0.0, 0.01] {
-                            for reduction in [Reduction::Mean, Reduction::Sum] {
-                                let mut cfg = PpoConfig::fast();
-                                cfg.normalize_observations = normalize;
-                                cfg.activation = activation;
-                                cfg.hidden_dimensions = 16;
-                                cfg.value_loss = value_loss;
-                                cfg.clip_value_loss = clip_value_loss;
-                                cfg.entropy_coefficient = entropy_coefficient;
-                                cfg.policy_loss_reduction = reduction;
-                                cfg.value_loss_reduction = reduction;
-                                cfg.value_coefficient = 0.7;
-                                tch::manual_seed(cases);
-                                let arch = cfg.policy_arch(
-                                    OBS as usize,
-                                    ActionDistribution::Categorical {
-                                        num_actions: ACTIONS as usize,
-                                    },
-                                );
-                                let policy = Policy::new(&arch, Device::Cpu).unwrap();
-                                if normalize {
-                                    let seen = Tensor::randn([50, OBS], (Kind::Float, Device::Cpu))
-                                        * 3.0
-                                        + 1.0;
-                                    policy.update_obs_statistics(&seen).unwrap();
+        for dist in [CATEGORICAL, GAUSSIAN] {
+            for normalize in [false, true] {
+                for activation in [Activation::Tanh, Activation::Relu] {
+                    for value_loss in [ValueLossKind::Mse, ValueLossKind::SmoothL1] {
+                        for clip_value_loss in [false, true] {
+                            for entropy_coefficient in [0.0, 0.01] {
+                                for reduction in [Reduction::Mean, Reduction::Sum] {
+                                    let mut cfg = PpoConfig::fast();
+                                    cfg.normalize_observations = normalize;
+                                    cfg.activation = activation;
+                                    cfg.hidden_dimensions = 16;
+                                    cfg.value_loss = value_loss;
+                                    cfg.clip_value_loss = clip_value_loss;
+                                    cfg.entropy_coefficient = entropy_coefficient;
+                                    cfg.policy_loss_reduction = reduction;
+                                    cfg.value_loss_reduction = reduction;
+                                    cfg.value_coefficient = 0.7;
+                                    let policy = policy(&cfg, dist, cases);
+                                    if normalize {
+                                        let seen =
+                                            Tensor::randn([50, OBS], (Kind::Float, Device::Cpu))
+                                                * 3.0
+                                                + 1.0;
+                                        policy.update_obs_statistics(&seen).unwrap();
+                                    }
+                                    assert!(FusedStep::supports(&policy));
+                                    let mb = minibatch(&policy, 37, 100 + cases);
+                                    let mut fused = FusedStep::new(&policy);
+                                    let terms = fused.loss_and_grad(&mb, &cfg, true, policy.flat());
+                                    let g = fused.flat_grad(policy.num_params());
+                                    let (g_ref, terms_ref) =
+                                        autograd_loss_and_grad(&policy, &mb, &cfg, true);
+                                    let what = format!(
+                                        "{dist} normalize {normalize} {activation:?} \
+                                         {value_loss:?} clip {clip_value_loss} entropy \
+                                         {entropy_coefficient} {reduction:?}"
+                                    );
+                                    let scale = max_abs(&g_ref);
+                                    assert!(scale > 1e-3, "{what}: degenerate gradient");
+                                    let err = max_abs(&(&g - &g_ref)) / scale;
+                                    assert!(err < 1e-5, "{what}: gradient off by {err:e} relative");
+                                    if let Some(i) = policy.arch().layer_indices().log_std {
+                                        let at = &policy.layout()[i];
+                                        let part = |t: &Tensor| {
+                                            t.narrow(0, at.offset as i64, at.len as i64)
+                                        };
+                                        let scale = max_abs(&part(&g_ref));
+                                        assert!(
+                                            scale > 1e-3,
+                                            "{what}: degenerate log-std gradient"
+                                        );
+                                        let err = max_abs(&(part(&g) - part(&g_ref))) / scale;
+                                        assert!(
+                                            err < 1e-5,
+                                            "{what}: log-std gradient off by {err:e}"
+                                        );
+                                    }
+                                    let (t, t_ref) = (terms.unwrap(), terms_ref.unwrap());
+                                    assert!(
+                                        t.allclose(&t_ref, 1e-5, 1e-6, false),
+                                        "{what}: {t:?} vs {t_ref:?}"
+                                    );
+                                    cases += 1;
                                 }
-                                assert!(FusedStep::supports(&policy));
-                                let mb = minibatch(&policy, 37, 100 + cases);
-                                let mut fused = FusedStep::new(&policy);
-                                let terms = fused.loss_and_grad(&mb, &cfg, true, policy.flat());
-                                let g = fused.flat_grad(policy.num_params());
-                                let (g_ref, terms_ref) =
-                                    autograd_loss_and_grad(&policy, &mb, &cfg, true);
-                                let what = format!(
-                                    "normalize {normalize} {activation:?} {value_loss:?} clip \
-                                     {clip_value_loss} entropy {entropy_coefficient} {reduction:?}"
-                                );
-                                let scale = max_abs(&g_ref);
-                                assert!(scale > 1e-3, "{what}: degenerate gradient");
-                                let err = max_abs(&(&g - &g_ref)) / scale;
-                                assert!(err < 1e-5, "{what}: gradient off by {err:e} relative");
-                                let (t, t_ref) = (terms.unwrap(), terms_ref.unwrap());
-                                assert!(
-                                    t.allclose(&t_ref, 1e-5, 1e-6, false),
-                                    "{what}: {t:?} vs {t_ref:?}"
-                                );
-                                cases += 1;
                             }
                         }
                     }
                 }
             }
         }
-        assert_eq!(cases, 64);
+        assert_eq!(cases, 128);
     }
 
     /// Clipping and Adam as loops against `clip_grad_norm` and `FlatAdam::step` on the same
-    /// gradient, over several steps, with the norm clipped and not: the parameters, the
-    /// moments and the fused copy of the weights agree to float rounding.
+    /// gradient, over several steps, with the norm clipped and not, for both distributions
+    /// (the Gaussian's log-std among the parameters): the parameters, the moments and the
+    /// fused copy of the weights agree to float rounding.
     #[test]
     fn clip_and_adam_match_the_tensor_versions() {
-        for max_norm in [0.05, 100.0, 0.0] {
-            let cfg = PpoConfig::fast();
-            tch::manual_seed(4);
-            let arch = cfg.policy_arch(
-                OBS as usize,
-                ActionDistribution::Categorical {
-                    num_actions: ACTIONS as usize,
-                },
-            );
-            let policy = Policy::new(&arch, Device::Cpu).unwrap();
-            let mut twin = Policy::new(&arch, Device::Cpu).unwrap();
-            twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
-            let mut fused = FusedStep::new(&policy);
-            let mut adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
-            let mut adam_ref = FlatAdam::new(twin.flat(), cfg.adam_epsilon);
-            for k in 0..5 {
-                let mb = minibatch(&policy, 64, 20 + k);
-                fused.loss_and_grad(&mb, &cfg, false, policy.flat());
-                let grad = fused.flat_grad(policy.num_params());
-                let norm = fused.clip_and_adam(&mut adam, policy.flat(), max_norm, 1e-2);
-                let norm_ref = if max_norm > 0.0 {
-                    crate::optim::clip_grad_norm(&grad, max_norm)
-                } else {
-                    grad.norm().double_value(&[])
-                };
-                adam_ref.step(twin.flat(), &grad, 1e-2);
+        for dist in [CATEGORICAL, GAUSSIAN] {
+            for max_norm in [0.05, 100.0, 0.0] {
+                let cfg = PpoConfig::fast();
+                let policy = policy(&cfg, dist, 4);
+                let mut twin = Policy::new(policy.arch(), Device::Cpu).unwrap();
+                twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
+                let mut fused = FusedStep::new(&policy);
+                let mut adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
+                let mut adam_ref = FlatAdam::new(twin.flat(), cfg.adam_epsilon);
+                let start = policy.to_flat_vec().unwrap();
+                for k in 0..5 {
+                    let mb = minibatch(&policy, 64, 20 + k);
+                    fused.loss_and_grad(&mb, &cfg, false, policy.flat());
+                    let grad = fused.flat_grad(policy.num_params());
+                    let norm = fused.clip_and_adam(&mut adam, policy.flat(), max_norm, 1e-2);
+                    let norm_ref = if max_norm > 0.0 {
+                        crate::optim::clip_grad_norm(&grad, max_norm)
+                    } else {
+                        grad.norm().double_value(&[])
+                    };
+                    adam_ref.step(twin.flat(), &grad, 1e-2);
+                    assert!(
+                        (norm - norm_ref).abs() < 1e-5 * norm_ref,
+                        "{dist}: {norm} vs {norm_ref}"
+                    );
+                    // The next step reads the copy its Adam wrote: the twin's weights.
+                    twin.load_flat(&twin.to_flat_vec().unwrap()).unwrap();
+                }
+                let close = |a: &Tensor, b: &Tensor| max_abs(&(a - b)) < 1e-6;
                 assert!(
-                    (norm - norm_ref).abs() < 1e-5 * norm_ref,
-                    "{norm} vs {norm_ref}"
+                    close(policy.flat(), twin.flat()),
+                    "{dist} max_norm {max_norm}"
                 );
-                // The next step reads the copy its Adam wrote: the twin's weights.
-                twin.load_flat(&twin.to_flat_vec().unwrap()).unwrap();
-            }
-            let close = |a: &Tensor, b: &Tensor| max_abs(&(a - b)) < 1e-6;
-            assert!(close(policy.flat(), twin.flat()), "max_norm {max_norm}");
-            assert!(close(&adam.exp_avg, &adam_ref.exp_avg));
-            assert!(close(&adam.exp_avg_sq, &adam_ref.exp_avg_sq));
-            assert_eq!(adam.step, adam_ref.step);
-            let mut reloaded = FusedStep::new(&policy);
-            reloaded.load_weights(policy.flat());
-            for (a, b) in fused.weights.iter().zip(&reloaded.weights) {
-                assert!(a.equal(b), "the fused copy drifted from the flat buffer");
+                assert!(close(&adam.exp_avg, &adam_ref.exp_avg));
+                assert!(close(&adam.exp_avg_sq, &adam_ref.exp_avg_sq));
+                assert_eq!(adam.step, adam_ref.step);
+                if let Some(i) = policy.arch().layer_indices().log_std {
+                    let at = &policy.layout()[i];
+                    let moved = (at.offset..at.offset + at.len)
+                        .map(|j| (policy.to_flat_vec().unwrap()[j] - start[j]).abs())
+                        .fold(0f32, f32::max);
+                    assert!(moved > 1e-3, "{dist}: Adam left the log-std where it was");
+                }
+                let mut reloaded = FusedStep::new(&policy);
+                reloaded.load_weights(policy.flat());
+                for (a, b) in fused.weights.iter().zip(&reloaded.weights) {
+                    assert!(
+                        a.equal(b),
+                        "{dist}: the fused copy drifted from the flat buffer"
+                    );
+                }
             }
         }
     }
 
-    /// Whole updates, fused and unfused, from the same start on the same batch: the same
-    /// number of steps, metrics and parameters to float rounding; an update after
-    /// `load_flat` starts from the loaded weights.
+    /// Whole updates, fused and unfused (the unfused closed form for the categorical
+    /// policy, autograd for the Gaussian, which that does not cover), from the same start on
+    /// the same batch: the same number of steps, metrics and parameters to float rounding;
+    /// an update after `load_flat` starts from the loaded weights.
     #[test]
     fn update_matches_the_unfused_update() {
         use crate::batch::Batch;
-        for (samples, shuffle) in [(256, true), (250, false)] {
-            let mut cfg = PpoConfig::fast();
-            cfg.batch_size = 64;
-            cfg.shuffle = shuffle;
-            cfg.entropy_coefficient = 0.01;
-            tch::manual_seed(3);
-            let arch = cfg.policy_arch(
-                OBS as usize,
-                ActionDistribution::Categorical {
-                    num_actions: ACTIONS as usize,
-                },
-            );
-            let policy = Policy::new(&arch, Device::Cpu).unwrap();
-            let mut twin = Policy::new(&arch, Device::Cpu).unwrap();
-            twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
-            let mb = minibatch(&policy, samples, 9);
-            let batch = Batch {
-                obs: mb.obs,
-                actions: mb.actions,
-                behavior_log_probs: mb.behavior_log_probs,
-                advantages: mb.advantages,
-                returns: mb.returns,
-                values: mb.old_values,
-                explained_variance: 0.0,
-                len: samples as usize,
-            };
-            let mut fused = PpoUpdater::new(policy, &cfg);
-            let mut plain = PpoUpdater::new(twin, &cfg).without_fusion();
-            assert!(fused.uses_fused_step() && !plain.uses_fused_step());
-            assert!(plain.uses_analytic_gradient());
-            let start = fused.policy.to_flat_vec().unwrap();
-            for round in 0..3 {
-                if round == 2 {
-                    // Both restart from the start's weights (as a resume would).
-                    fused.policy.load_flat(&start).unwrap();
-                    plain.policy.load_flat(&start).unwrap();
+        for dist in [CATEGORICAL, GAUSSIAN] {
+            for (samples, shuffle) in [(256, true), (250, false)] {
+                let mut cfg = PpoConfig::fast();
+                cfg.batch_size = 64;
+                cfg.shuffle = shuffle;
+                cfg.entropy_coefficient = 0.01;
+                let policy = policy(&cfg, dist, 3);
+                let mut twin = Policy::new(policy.arch(), Device::Cpu).unwrap();
+                twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
+                let mb = minibatch(&policy, samples, 9);
+                let batch = Batch {
+                    obs: mb.obs,
+                    actions: mb.actions,
+                    behavior_log_probs: mb.behavior_log_probs,
+                    advantages: mb.advantages,
+                    returns: mb.returns,
+                    values: mb.old_values,
+                    explained_variance: 0.0,
+                    len: samples as usize,
+                };
+                let mut fused = PpoUpdater::new(policy, &cfg);
+                let mut plain = PpoUpdater::new(twin, &cfg).without_fusion();
+                assert!(fused.uses_fused_step() && !plain.uses_fused_step());
+                assert_eq!(plain.uses_analytic_gradient(), dist.is_discrete());
+                let start = fused.policy.to_flat_vec().unwrap();
+                for round in 0..3 {
+                    if round == 2 {
+                        // Both restart from the start's weights (as a resume would).
+                        fused.policy.load_flat(&start).unwrap();
+                        plain.policy.load_flat(&start).unwrap();
+                    }
+                    let m = fused.update(&batch, &cfg, 1e-3);
+                    let m_ref = plain.update(&batch, &cfg, 1e-3);
+                    assert_eq!(m.gradient_steps, m_ref.gradient_steps);
+                    for (a, b) in [
+                        (m.policy_loss, m_ref.policy_loss),
+                        (m.value_loss, m_ref.value_loss),
+                        (m.entropy, m_ref.entropy),
+                        (m.approx_kl, m_ref.approx_kl),
+                        (m.clip_fraction, m_ref.clip_fraction),
+                        (m.grad_norm, m_ref.grad_norm),
+                    ] {
+                        assert!(
+                            (a - b).abs() < 1e-4 * (1.0 + b.abs()),
+                            "{dist} {samples}: {m:?} vs {m_ref:?}"
+                        );
+                    }
                 }
-                let m = fused.update(&batch, &cfg, 1e-3);
-                let m_ref = plain.update(&batch, &cfg, 1e-3);
-                assert_eq!(m.gradient_steps, m_ref.gradient_steps);
-                for (a, b) in [
-                    (m.policy_loss, m_ref.policy_loss),
-                    (m.value_loss, m_ref.value_loss),
-                    (m.entropy, m_ref.entropy),
-                    (m.approx_kl, m_ref.approx_kl),
-                    (m.clip_fraction, m_ref.clip_fraction),
-                    (m.grad_norm, m_ref.grad_norm),
-                ] {
+                let (a, b) = (fused.policy.flat(), plain.policy.flat());
+                let moved = max_abs(&(a - Tensor::from_slice(&start)));
+                assert!(moved > 1e-3, "{dist} {samples}: the updates moved nothing");
+                assert!(
+                    max_abs(&(a - b)) < 1e-3 * moved,
+                    "{dist} {samples}: parameters drifted apart"
+                );
+                if let Some(i) = fused.policy.arch().layer_indices().log_std {
+                    let at = &fused.policy.layout()[i];
+                    let part = |t: &Tensor| t.narrow(0, at.offset as i64, at.len as i64);
+                    let moved = max_abs(&(part(a) - part(&Tensor::from_slice(&start))));
+                    assert!(moved > 1e-4, "{dist} {samples}: the log-std did not move");
                     assert!(
-                        (a - b).abs() < 1e-4 * (1.0 + b.abs()),
-                        "{samples}: {m:?} vs {m_ref:?}"
+                        max_abs(&(part(a) - part(b))) < 1e-3 * moved,
+                        "{dist} {samples}: the log-stds drifted apart"
                     );
                 }
             }
-            let (a, b) = (fused.policy.flat(), plain.policy.flat());
-            let moved = max_abs(&(a - Tensor::from_slice(&start)));
-            assert!(moved > 1e-3, "{samples}: the updates moved nothing");
-            assert!(
-                max_abs(&(a - b)) < 1e-3 * moved,
-                "{samples}: parameters drifted apart"
-            );
         }
     }
 }

@@ -17,9 +17,10 @@
 //! - [`reward_scale`]: rewards scaled by the running standard deviation of the discounted
 //!   return (where the configuration asks for it).
 //! - [`analytic`]: the PPO loss's gradient in closed form (no autograd), the fast path of
-//!   every network without dropout.
+//!   every categorical network without dropout.
 //! - [`fused`]: the closed form with actor and critic side by side in batched matmuls, the
-//!   loss and Adam as loops: the CPU fast path of separate networks.
+//!   loss and Adam as loops: the CPU fast path of separate networks, categorical or
+//!   Gaussian.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update, with
 //!   the autograd gradient as the specification.
 //! - [`evaluate`]: greedy evaluation over fresh episodes, its confirmation; the solved criteria.

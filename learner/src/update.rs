@@ -95,11 +95,12 @@ impl PpoUpdater {
         self
     }
 
-    /// The same updater with the unfused closed form ([`crate::analytic`], one libtorch
-    /// call per operation, the libtorch Adam) where the fused step would cover the network:
-    /// what the fused step is measured and tested against.
+    /// The same updater without the fused step: the unfused closed form
+    /// ([`crate::analytic`], one libtorch call per operation, the libtorch Adam) where that
+    /// covers the network, autograd otherwise (the Gaussian policy): what the fused step is
+    /// measured and tested against.
     pub fn without_fusion(mut self) -> Self {
-        if self.fused.take().is_some() {
+        if self.fused.take().is_some() && AnalyticGrad::supports(&self.policy) {
             self.analytic = Some(AnalyticGrad::new(&self.policy));
         }
         self
