@@ -1,7 +1,7 @@
 //! Evaluation: the greedy policy (dropout off; the most probable action, or the Gaussian's
 //! mean clipped to the action space) over N fresh episodes, stepped together.
 
-use proxima_envs::VecEnv;
+use proxima_envs::{EnvSpec, VecEnv};
 use proxima_policy::ActingPolicy;
 use proxima_rollout::ActionStepper;
 use serde::{Deserialize, Serialize};
@@ -60,10 +60,15 @@ impl EvalResult {
 /// `seed + i`) and returns their returns.
 ///
 /// With `give_up_below = Some(threshold)`, stops as soon as the mean can no longer reach
-/// the threshold even if every unfinished episode reached the environment's highest return
-/// (`EnvSpec::max_episode_return`), and reports `complete = false` with the returns of the
-/// episodes that finished. That keeps evaluations of early, weak policies short without
-/// changing any "solved" decision.
+/// the threshold even if every unfinished episode reached the highest return still open to
+/// it, and reports `complete = false` with the returns of the episodes that finished. That
+/// keeps evaluations of early, weak policies short without changing any "solved" decision.
+/// The highest return open to an unfinished episode is the environment's highest return
+/// (`EnvSpec::max_episode_return`), or less: its return so far plus its steps left to the
+/// time limit at the highest reward one step can give (`EnvSpec::reward_range`). Where
+/// rewards are never positive (Pendulum-v1, Acrobot-v1) that is the return so far, which is
+/// what lets an evaluation of a weak Pendulum policy stop early at all: its episodes all
+/// end together at the time limit, so none has finished before the last step.
 pub fn evaluate_greedy<P: ActingPolicy>(
     mut policy: P,
     env_id: &str,
@@ -74,10 +79,12 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
     let dist = policy.arch().action;
     let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
-    let max_return = envs.spec().max_episode_return;
+    let spec = envs.spec().clone();
     envs.reset(Some(seed));
     let mut done = vec![false; episodes];
+    // Returns so far of the unfinished episodes, final returns of the finished ones.
     let mut returns = vec![0f64; episodes];
+    let mut steps = 0u32;
     let mut remaining = episodes;
     let mut finished_sum = 0.0;
     let (p, a) = (dist.param_dim(), dist.action_dim());
@@ -94,6 +101,14 @@ pub fn evaluate_greedy<P: ActingPolicy>(
         stepper
             .step(&mut envs, &actions)
             .map_err(|e| e.to_string())?;
+        steps += 1;
+        if give_up_below.is_some() {
+            for ((r, &d), reward) in returns.iter_mut().zip(&done).zip(envs.rewards_f64().iter()) {
+                if !d {
+                    *r += reward;
+                }
+            }
+        }
         for ep in envs.finished_episodes() {
             if !done[ep.env_index] {
                 done[ep.env_index] = true;
@@ -103,7 +118,13 @@ pub fn evaluate_greedy<P: ActingPolicy>(
             }
         }
         if let Some(threshold) = give_up_below {
-            let best_possible = (finished_sum + remaining as f64 * max_return) / episodes as f64;
+            let open: f64 = returns
+                .iter()
+                .zip(&done)
+                .filter(|(_, &d)| !d)
+                .map(|(&so_far, _)| best_open_return(&spec, so_far, steps))
+                .sum();
+            let best_possible = (finished_sum + open) / episodes as f64;
             if remaining > 0 && best_possible < threshold {
                 let got: Vec<f64> = returns
                     .iter()
@@ -116,6 +137,16 @@ pub fn evaluate_greedy<P: ActingPolicy>(
         }
     }
     Ok(EvalResult::from_returns(returns, true))
+}
+
+/// The highest final return an unfinished episode of `spec` can still reach after `steps`
+/// steps with `so_far`: the environment's highest return, or its return so far plus the
+/// steps left to the time limit at the highest reward of one step, whichever is lower.
+fn best_open_return(spec: &EnvSpec, so_far: f64, steps: u32) -> f64 {
+    let steps_left = spec.max_episode_steps.saturating_sub(steps) as f64;
+    // `min` keeps the finite side where an unbounded reward makes the sum NaN (0 x inf).
+    spec.max_episode_return
+        .min(so_far + steps_left * spec.reward_range.1)
 }
 
 /// [`evaluate_greedy`] over `episodes`, and when that reaches `threshold` and `confirm`
@@ -167,6 +198,89 @@ pub fn rolling_mean(xs: &[f64], n_trials: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proxima_policy::{ActionDistribution, Activation, HostPolicy, InitScheme, PolicyArch};
+
+    /// A host policy of zero weights: the most probable action 0 (CartPole: always push
+    /// left), or the Gaussian's mean 0 (Pendulum: no torque, a weak policy).
+    fn zero_policy(obs_dim: usize, action: ActionDistribution) -> HostPolicy {
+        HostPolicy::new(&PolicyArch {
+            obs_dim,
+            action,
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
+            normalize_observations: false,
+        })
+        .unwrap()
+    }
+
+    fn pendulum() -> HostPolicy {
+        zero_policy(3, ActionDistribution::DiagGaussian { action_dim: 1 })
+    }
+
+    /// The bound by hand, per environment: rewards never positive (Pendulum: the return so
+    /// far; MountainCar: -1 a step, so 150 steps left take 150 more), a reward per step
+    /// (CartPole: the highest return), a goal reward (MountainCarContinuous: the highest
+    /// return).
+    #[test]
+    fn best_open_return_by_hand() {
+        let spec = |id: &str| proxima_envs::make(id).unwrap().spec().clone();
+        assert_eq!(best_open_return(&spec("Pendulum-v1"), -300.5, 50), -300.5);
+        assert_eq!(best_open_return(&spec("Acrobot-v1"), -40.0, 40), -40.0);
+        assert_eq!(best_open_return(&spec("MountainCar-v0"), -50.0, 50), -200.0);
+        assert_eq!(best_open_return(&spec("CartPole-v1"), 20.0, 20), 500.0);
+        assert_eq!(
+            best_open_return(&spec("MountainCarContinuous-v0"), -5.0, 100),
+            100.0
+        );
+    }
+
+    /// Pendulum's episodes all end together at the time limit, so no bound on the
+    /// unfinished episodes by the environment's highest return (0) could stop early; the
+    /// return so far (its rewards are never positive) does, before any episode ended.
+    #[test]
+    fn a_weak_pendulum_policy_is_given_up_on_before_its_episodes_end() {
+        let full = evaluate_greedy(pendulum(), "Pendulum-v1", 20, 7, None).unwrap();
+        assert!(full.complete && full.returns.len() == 20);
+        assert!(full.mean < -400.0, "not a weak policy: {}", full.mean);
+        let early = evaluate_greedy(pendulum(), "Pendulum-v1", 20, 7, Some(-200.0)).unwrap();
+        assert!(!early.complete && early.returns.is_empty(), "{early:?}");
+    }
+
+    /// Around the full evaluation's mean, for a task whose episodes end together
+    /// (Pendulum) and one whose episodes end at different steps (CartPole): a threshold the
+    /// mean reaches gets the complete evaluation with the same returns, one it misses is
+    /// not solved; some of those evaluations did stop early.
+    #[test]
+    fn giving_up_never_changes_a_decision() {
+        let mut gave_up = 0;
+        let cases: [(&str, fn() -> HostPolicy); 2] = [
+            ("Pendulum-v1", pendulum),
+            ("CartPole-v1", || {
+                zero_policy(4, ActionDistribution::Categorical { num_actions: 2 })
+            }),
+        ];
+        for (id, make) in cases {
+            let full = evaluate_greedy(make(), id, 30, 3, None).unwrap();
+            let m = full.mean;
+            for t in [m - 100.0, m - 1e-9, m, m + 1e-9, m + 1.0, m + 100.0] {
+                let r = evaluate_greedy(make(), id, 30, 3, Some(t)).unwrap();
+                if m >= t {
+                    assert!(
+                        r.complete && r.returns == full.returns,
+                        "{id} at {t}: {r:?}"
+                    );
+                } else {
+                    assert!(!r.solved(t), "{id} at {t}: {r:?}");
+                }
+                gave_up += !r.complete as u32;
+            }
+        }
+        assert!(gave_up >= 2, "no evaluation stopped early ({gave_up})");
+    }
 
     #[test]
     fn rolling_mean_by_hand() {
