@@ -265,10 +265,15 @@ impl PpoConfig {
             "Pendulum-v1" => {
                 self.num_envs = 8;
                 self.rollout_steps = 128;
-                self.batch_steps = 2048;
-                // Minibatch 512 at lr 2e-3: half the gradient steps of 256 at 1e-3 (each
-                // costs ~0.6 ms whatever its size) for ~14% more environment steps.
-                self.batch_size = 512;
+                // Batch 1024 in minibatches of 128, hidden layers of 32: with the fused
+                // Gaussian step a gradient step costs about its multiply-adds, and this needs
+                // ~35% fewer environment steps than batch 2048 in minibatches of 512 with
+                // hidden layers of 64, at a quarter of the multiply-adds per sample (median
+                // 33,792 steps over 54 runs of seeds 201-240, all solved, 2 above 100k; 8
+                // epochs: 5 of 42 above 100k; README: "Presets per environment").
+                self.hidden_dimensions = 32;
+                self.batch_steps = 1024;
+                self.batch_size = 128;
                 self.ppo_steps = 10;
                 self.anneal_lr = false;
                 // Pendulum's returns vary by ~130 per episode and the run stops at the first
