@@ -505,82 +505,87 @@ mod tests {
     }
     /// The host evaluator and libtorch's network give the same outputs from the same flat
     /// parameters, for both architectures, both activations, both action distributions,
-    /// with and without observation normalisation.
+    /// with and without observation normalisation, at hidden widths with a kernel of their
+    /// own (16, 32, 64) and without one (24 takes the general loop).
     #[test]
     fn matches_the_libtorch_network() {
         use proxima_policy::ActionDistribution::{Categorical, DiagGaussian};
-        for (shared, act, action, normalize) in [
-            (
-                false,
-                Activation::Tanh,
-                Categorical { num_actions: 3 },
-                false,
-            ),
-            (
-                true,
-                Activation::Relu,
-                Categorical { num_actions: 3 },
-                false,
-            ),
-            (
-                false,
-                Activation::Relu,
-                Categorical { num_actions: 3 },
-                true,
-            ),
-            (
-                true,
-                Activation::Tanh,
-                Categorical { num_actions: 3 },
-                false,
-            ),
-            (
-                false,
-                Activation::Tanh,
-                DiagGaussian { action_dim: 2 },
-                false,
-            ),
-            (true, Activation::Tanh, DiagGaussian { action_dim: 2 }, true),
-        ] {
-            let arch = PolicyArch {
-                obs_dim: 4,
-                action,
-                hidden: 16,
-                activation: act,
-                dropout: 0.0,
-                shared_backbone: shared,
-                init: InitScheme::TorchDefault,
-                log_std_init: -0.5,
-                normalize_observations: normalize,
-            };
-            tch::manual_seed(5);
-            let torch = Policy::new(&arch, Device::Cpu).unwrap();
-            let n = 7;
-            let obs: Vec<f32> = (0..n * 4)
-                .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21)
-                .collect();
-            // Statistics that are not the initial ones.
-            torch
-                .update_obs_statistics(&(Tensor::from_slice(&obs).view([n as i64, 4]) * 3.0 + 1.0))
-                .unwrap();
-            let mut host = proxima_policy::HostPolicy::new(&arch).unwrap();
-            host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
-            let p = action.param_dim();
-            let (mut lt, mut vt) = (vec![0f32; n * p], vec![0f32; n]);
-            let (mut lh, mut vh) = (vec![0f32; n * p], vec![0f32; n]);
-            torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
-            host.infer(&obs, n, false, &mut lh, &mut vh);
-            for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
-                assert!(
-                    (a - b).abs() < 1e-5 * (1.0 + a.abs()),
-                    "{shared} {act:?} {action:?} {normalize}: {a} vs {b}"
-                );
-            }
-            if let DiagGaussian { action_dim } = action {
-                // Every row ends with the log-std parameter, at its initial value.
-                assert!(lt
-                    .chunks(p)
-                    .all(|r| r[action_dim..].iter().all(|&l| l == -0.5)));
+        for hidden in [16, 24, 32, 64] {
+            for (shared, act, action, normalize) in [
+                (
+                    false,
+                    Activation::Tanh,
+                    Categorical { num_actions: 3 },
+                    false,
+                ),
+                (
+                    true,
+                    Activation::Relu,
+                    Categorical { num_actions: 3 },
+                    false,
+                ),
+                (
+                    false,
+                    Activation::Relu,
+                    Categorical { num_actions: 3 },
+                    true,
+                ),
+                (
+                    true,
+                    Activation::Tanh,
+                    Categorical { num_actions: 3 },
+                    false,
+                ),
+                (
+                    false,
+                    Activation::Tanh,
+                    DiagGaussian { action_dim: 2 },
+                    false,
+                ),
+                (true, Activation::Tanh, DiagGaussian { action_dim: 2 }, true),
+            ] {
+                let arch = PolicyArch {
+                    obs_dim: 4,
+                    action,
+                    hidden,
+                    activation: act,
+                    dropout: 0.0,
+                    shared_backbone: shared,
+                    init: InitScheme::TorchDefault,
+                    log_std_init: -0.5,
+                    normalize_observations: normalize,
+                };
+                tch::manual_seed(5);
+                let torch = Policy::new(&arch, Device::Cpu).unwrap();
+                let n = 7;
+                let obs: Vec<f32> = (0..n * 4)
+                    .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.21)
+                    .collect();
+                // Statistics that are not the initial ones.
+                torch
+                    .update_obs_statistics(
+                        &(Tensor::from_slice(&obs).view([n as i64, 4]) * 3.0 + 1.0),
+                    )
+                    .unwrap();
+                let mut host = proxima_policy::HostPolicy::new(&arch).unwrap();
+                host.load_flat(&torch.to_flat_vec().unwrap()).unwrap();
+                let p = action.param_dim();
+                let (mut lt, mut vt) = (vec![0f32; n * p], vec![0f32; n]);
+                let (mut lh, mut vh) = (vec![0f32; n * p], vec![0f32; n]);
+                torch.infer_host(&obs, n, false, &mut lt, &mut vt).unwrap();
+                host.infer(&obs, n, false, &mut lh, &mut vh);
+                for (a, b) in lt.iter().chain(&vt).zip(lh.iter().chain(&vh)) {
+                    assert!(
+                        (a - b).abs() < 1e-5 * (1.0 + a.abs()),
+                        "{hidden} {shared} {act:?} {action:?} {normalize}: {a} vs {b}"
+                    );
+                }
+                if let DiagGaussian { action_dim } = action {
+                    // Every row ends with the log-std parameter, at its initial value.
+                    assert!(lt
+                        .chunks(p)
+                        .all(|r| r[action_dim..].iter().all(|&l| l == -0.5)));
+                }
             }
         }
     }

@@ -54,19 +54,13 @@ impl Dense {
     /// `y = W x + b` for one row.
     #[inline(always)]
     fn forward(&self, x: &[f32], y: &mut [f32]) {
-        if self.outputs == WIDE {
-            // The common hidden width: a fixed-size accumulator the compiler keeps in
-            // vector registers instead of reloading `y` for every input.
-            let mut acc = [0f32; WIDE];
-            acc.copy_from_slice(&self.bias);
-            for (i, &xi) in x.iter().enumerate() {
-                let w = &self.weight[i * WIDE..(i + 1) * WIDE];
-                for (a, &wo) in acc.iter_mut().zip(w) {
-                    *a += wo * xi;
-                }
-            }
-            y.copy_from_slice(&acc);
-            return;
+        // The presets' hidden widths: a fixed-size accumulator.
+        match self.outputs {
+            16 => return self.forward_fixed::<16>(x, y),
+            32 => return self.forward_fixed::<32>(x, y),
+            64 => return self.forward_fixed::<64>(x, y),
+            128 => return self.forward_fixed::<128>(x, y),
+            _ => {}
         }
         if self.is_head() {
             // One dot product per output over contiguous inputs, in 8 lanes. The
@@ -85,10 +79,25 @@ impl Dense {
             }
         }
     }
+
+    /// [`Dense::forward`] for a layer of exactly `N` outputs: an accumulator of fixed size
+    /// the compiler keeps in vector registers instead of reloading `y` for every input
+    /// (the loop over a slice of runtime length adds into memory: a 1000-episode
+    /// evaluation of Pendulum's 32-wide policy took about twice the CPU time that way).
+    #[inline(always)]
+    fn forward_fixed<const N: usize>(&self, x: &[f32], y: &mut [f32]) {
+        let mut acc = [0f32; N];
+        acc.copy_from_slice(&self.bias);
+        for (i, &xi) in x.iter().enumerate() {
+            let w = &self.weight[i * N..(i + 1) * N];
+            for (a, &wo) in acc.iter_mut().zip(w) {
+                *a += wo * xi;
+            }
+        }
+        y.copy_from_slice(&acc);
+    }
 }
 
-/// Hidden width with a specialised kernel (the presets' 64).
-const WIDE: usize = 64;
 /// Outputs up to which a layer runs as dot products (the action and value heads).
 const FEW: usize = 8;
 
