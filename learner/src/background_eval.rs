@@ -12,7 +12,7 @@
 //! Synchronous and in-process runs evaluate inline instead, so that their stopping point
 //! does not depend on timing.
 
-use crate::evaluate::{evaluate_solved_split, EvalResult};
+use crate::evaluate::{evaluate_solved, EvalResult};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use proxima_policy::{HostPolicy, PolicyArch};
 use std::thread::JoinHandle;
@@ -45,8 +45,8 @@ pub struct BackgroundEvaluator {
 
 impl BackgroundEvaluator {
     /// Starts the thread: `episodes` greedy episodes of `env_id` per job, stopping early
-    /// below `give_up_below`, and `confirm` more when they reach `threshold`, those on up to
-    /// two threads (see [`evaluate_solved_split`]).
+    /// below `give_up_below`, and `confirm` more when they reach `threshold` (see
+    /// [`evaluate_solved`]).
     pub fn new(
         arch: &PolicyArch,
         env_id: &str,
@@ -59,9 +59,6 @@ impl BackgroundEvaluator {
         let (job_tx, job_rx) = bounded::<EvalJob>(1);
         let (done_tx, done_rx) = bounded::<EvalDone>(1);
         let env_id = env_id.to_string();
-        // The confirmation on up to two threads (evaluate_solved_split): while it runs
-        // the learner waits for it and the actors for new weights.
-        let confirm_threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(2));
         let handle = std::thread::Builder::new()
             .name("evaluator".into())
             .spawn(move || {
@@ -70,7 +67,7 @@ impl BackgroundEvaluator {
                         .load_flat(&job.weights)
                         .map_err(|e| e.to_string())
                         .and_then(|_| {
-                            evaluate_solved_split(
+                            evaluate_solved(
                                 &mut policy,
                                 &env_id,
                                 episodes,
@@ -78,7 +75,6 @@ impl BackgroundEvaluator {
                                 give_up_below,
                                 threshold,
                                 confirm,
-                                confirm_threads,
                             )
                         });
                     if done_tx.send(EvalDone { job, result }).is_err() {

@@ -2,10 +2,9 @@
 //! mean clipped to the action space) over N fresh episodes, stepped together.
 
 use proxima_envs::{EnvSpec, VecEnv};
-use proxima_policy::{ActingPolicy, HostPolicy};
+use proxima_policy::ActingPolicy;
 use proxima_rollout::ActionStepper;
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// Returns of one evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,127 +76,7 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     seed: u64,
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
-    let envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
-    let shares = Shares::new(&[&envs]);
-    let (returns, complete) = play_share(&mut policy, envs, seed, give_up_below, &shares, 0)?;
-    Ok(EvalResult::from_returns(returns, complete))
-}
-
-/// [`evaluate_greedy`] of a host policy on up to `threads` threads, each playing a
-/// contiguous share of the episodes (episode i still seeded with `seed + i`): the same
-/// returns when complete. The shares give up together: each publishes the highest total
-/// its episodes can still reach, a bound that only falls as they play (every step's
-/// reward is at most the highest one), and a share gives up when its own bound and the
-/// others' latest ones cannot reach the threshold; which episodes an evaluation that gave
-/// up had finished then depends on timing.
-///
-/// Why: a run's confirmation (1000 episodes for Pendulum-v1) is played while the learner
-/// waits for it and the actors wait for new weights, on one core of several.
-pub fn evaluate_greedy_split(
-    policy: &HostPolicy,
-    env_id: &str,
-    episodes: usize,
-    seed: u64,
-    give_up_below: Option<f64>,
-    threads: usize,
-) -> Result<EvalResult, String> {
-    let threads = threads.clamp(1, episodes.max(1));
-    if threads == 1 {
-        return evaluate_greedy(policy.clone(), env_id, episodes, seed, give_up_below);
-    }
-    let per = episodes.div_ceil(threads);
-    let mut envs = Vec::new();
-    for first in (0..episodes).step_by(per) {
-        let n = per.min(episodes - first);
-        envs.push((first, VecEnv::new(env_id, n).map_err(|e| e.to_string())?));
-    }
-    let shares = Shares::new(&envs.iter().map(|(_, e)| e).collect::<Vec<_>>());
-    let shares = &shares;
-    let results: Vec<Result<(Vec<f64>, bool), String>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = envs
-            .into_iter()
-            .enumerate()
-            .map(|(me, (first, envs))| {
-                let mut policy = policy.clone();
-                scope.spawn(move || {
-                    play_share(
-                        &mut policy,
-                        envs,
-                        seed + first as u64,
-                        give_up_below,
-                        shares,
-                        me,
-                    )
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err("an evaluation thread panicked".into()))
-            })
-            .collect()
-    });
-    let (mut returns, mut complete) = (Vec::with_capacity(episodes), true);
-    for r in results {
-        let (got, share_complete) = r?;
-        returns.extend(got);
-        complete &= share_complete;
-    }
-    Ok(EvalResult::from_returns(returns, complete))
-}
-
-/// The shares of one evaluation: each share's bound on its episodes' total return (f64
-/// bits), and whether one gave up.
-struct Shares {
-    bounds: Vec<AtomicU64>,
-    gave_up: AtomicBool,
-    /// Episodes over all shares.
-    episodes: usize,
-}
-
-impl Shares {
-    /// Each share's bound before its first step: its episodes at the highest return open
-    /// to a fresh episode.
-    fn new(envs: &[&VecEnv]) -> Self {
-        let bounds = envs
-            .iter()
-            .map(|e| {
-                let fresh = best_open_return(e.spec(), 0.0, 0);
-                AtomicU64::new((e.num_envs() as f64 * fresh).to_bits())
-            })
-            .collect();
-        Self {
-            bounds,
-            gave_up: AtomicBool::new(false),
-            episodes: envs.iter().map(|e| e.num_envs()).sum(),
-        }
-    }
-
-    /// The other shares' latest bounds, summed.
-    fn others(&self, me: usize) -> f64 {
-        self.bounds
-            .iter()
-            .enumerate()
-            .filter(|&(j, _)| j != me)
-            .map(|(_, b)| f64::from_bits(b.load(Ordering::Relaxed)))
-            .sum()
-    }
-}
-
-/// Plays share `me`: every episode of `envs` (episode i seeded with `seed + i`) to its
-/// end, or until the evaluation gives up (see [`evaluate_greedy`]). Returns the finished
-/// episodes' returns, in episode order, and whether all of them finished.
-fn play_share<P: ActingPolicy>(
-    policy: &mut P,
-    mut envs: VecEnv,
-    seed: u64,
-    give_up_below: Option<f64>,
-    shares: &Shares,
-    me: usize,
-) -> Result<(Vec<f64>, bool), String> {
-    let episodes = envs.num_envs();
+    let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
     let dist = policy.arch().action;
     let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
     let spec = envs.spec().clone();
@@ -245,24 +124,19 @@ fn play_share<P: ActingPolicy>(
                 .filter(|(_, &d)| !d)
                 .map(|(&so_far, _)| best_open_return(&spec, so_far, steps))
                 .sum();
-            let own = finished_sum + open;
-            shares.bounds[me].store(own.to_bits(), Ordering::Relaxed);
-            let best_possible = (own + shares.others(me)) / shares.episodes as f64;
-            if remaining > 0
-                && (best_possible < threshold || shares.gave_up.load(Ordering::Relaxed))
-            {
-                shares.gave_up.store(true, Ordering::Relaxed);
+            let best_possible = (finished_sum + open) / episodes as f64;
+            if remaining > 0 && best_possible < threshold {
                 let got: Vec<f64> = returns
                     .iter()
                     .zip(&done)
                     .filter(|(_, &d)| d)
                     .map(|(r, _)| *r)
                     .collect();
-                return Ok((got, false));
+                return Ok(EvalResult::from_returns(got, false));
             }
         }
     }
-    Ok((returns, true))
+    Ok(EvalResult::from_returns(returns, true))
 }
 
 /// The highest final return an unfinished episode of `spec` can still reach after `steps`
@@ -292,44 +166,16 @@ pub fn evaluate_solved<P: ActingPolicy>(
     threshold: f64,
     confirm: usize,
 ) -> Result<EvalResult, String> {
-    let result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
-    confirmed(result, threshold, confirm, seed, |n, seed| {
-        evaluate_greedy(&mut *policy, env_id, n, seed, Some(threshold))
-    })
-}
-
-/// [`evaluate_solved`] for a host policy, with the confirmation played on up to
-/// `confirm_threads` threads ([`evaluate_greedy_split`]; the first evaluation stays on the
-/// calling thread: it runs while the learner trains). The same decision.
-#[allow(clippy::too_many_arguments)]
-pub fn evaluate_solved_split(
-    policy: &mut HostPolicy,
-    env_id: &str,
-    episodes: usize,
-    seed: u64,
-    give_up_below: Option<f64>,
-    threshold: f64,
-    confirm: usize,
-    confirm_threads: usize,
-) -> Result<EvalResult, String> {
-    let result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
-    confirmed(result, threshold, confirm, seed, |n, seed| {
-        evaluate_greedy_split(policy, env_id, n, seed, Some(threshold), confirm_threads)
-    })
-}
-
-/// `result` with its confirmation over `confirm` episodes played by `play(episodes, seed)`
-/// when it reached `threshold` (none when `confirm` is 0).
-fn confirmed(
-    mut result: EvalResult,
-    threshold: f64,
-    confirm: usize,
-    seed: u64,
-    play: impl FnOnce(usize, u64) -> Result<EvalResult, String>,
-) -> Result<EvalResult, String> {
+    let mut result = evaluate_greedy(&mut *policy, env_id, episodes, seed, give_up_below)?;
     if confirm > 0 && result.solved(threshold) {
         // Seeds far from the first evaluation's.
-        let c = play(confirm, seed ^ (1 << 62))?;
+        let c = evaluate_greedy(
+            &mut *policy,
+            env_id,
+            confirm,
+            seed ^ (1 << 62),
+            Some(threshold),
+        )?;
         result.confirm_mean = Some(if c.complete { c.mean } else { f64::NAN });
     }
     Ok(result)
@@ -373,86 +219,6 @@ mod tests {
 
     fn pendulum() -> HostPolicy {
         zero_policy(3, ActionDistribution::DiagGaussian { action_dim: 1 })
-    }
-
-    /// Split over 1-3 threads (uneven shares of 31 episodes), with and without a threshold
-    /// the mean reaches: the same returns as one thread, in episode order.
-    #[test]
-    fn a_split_evaluation_plays_the_same_episodes() {
-        let cases: [(&str, fn() -> HostPolicy); 2] = [
-            ("Pendulum-v1", pendulum),
-            ("CartPole-v1", || {
-                zero_policy(4, ActionDistribution::Categorical { num_actions: 2 })
-            }),
-        ];
-        for (id, make) in cases {
-            let full = evaluate_greedy(make(), id, 31, 11, None).unwrap();
-            for threads in [1, 2, 3] {
-                for give_up in [None, Some(full.mean - 1.0)] {
-                    let r = evaluate_greedy_split(&make(), id, 31, 11, give_up, threads).unwrap();
-                    assert!(r.complete, "{id} {threads} {give_up:?}");
-                    assert_eq!(r.returns, full.returns, "{id} {threads} {give_up:?}");
-                }
-            }
-        }
-    }
-
-    /// Shares give up together: at a threshold that each half of the episodes alone could
-    /// still reach (the other half counted at its highest return, 0) but the two together
-    /// cannot, a two-thread evaluation gives up, which needs each half's bound to reach the
-    /// other; one of a weak policy gives up before any episode ended, as on one thread.
-    #[test]
-    fn split_shares_give_up_together() {
-        let full = evaluate_greedy(pendulum(), "Pendulum-v1", 30, 5, None).unwrap();
-        let halves: Vec<f64> = full.returns.chunks(15).map(|h| h.iter().sum()).collect();
-        let threshold = halves[0].min(halves[1]) / 30.0 * 1.0001;
-        assert!(halves.iter().all(|&h| h >= 30.0 * threshold));
-        assert!(full.mean < threshold);
-        let r = evaluate_greedy_split(&pendulum(), "Pendulum-v1", 30, 5, Some(threshold), 2);
-        assert!(
-            !r.unwrap().complete,
-            "the halves did not see each other's bounds"
-        );
-        let weak = evaluate_greedy_split(&pendulum(), "Pendulum-v1", 30, 5, Some(-200.0), 2);
-        let weak = weak.unwrap();
-        assert!(!weak.complete && weak.returns.is_empty(), "{weak:?}");
-    }
-
-    /// The confirmation on two threads decides as on one: solved with the same
-    /// confirmation mean at a threshold both reach, not solved at one the confirmation
-    /// misses.
-    #[test]
-    fn a_split_confirmation_decides_as_one_thread() {
-        let main = evaluate_greedy(pendulum(), "Pendulum-v1", 20, 9, None).unwrap();
-        let confirm = evaluate_greedy(pendulum(), "Pendulum-v1", 40, 9 ^ (1 << 62), None)
-            .unwrap()
-            .mean;
-        let low = main.mean.min(confirm) - 1.0;
-        let high = (main.mean.min(confirm) + main.mean.max(confirm)) / 2.0;
-        for threshold in [low, high] {
-            let one = evaluate_solved(&mut pendulum(), "Pendulum-v1", 20, 9, None, threshold, 40)
-                .unwrap();
-            let two = evaluate_solved_split(
-                &mut pendulum(),
-                "Pendulum-v1",
-                20,
-                9,
-                None,
-                threshold,
-                40,
-                2,
-            )
-            .unwrap();
-            assert_eq!(
-                one.solved(threshold),
-                two.solved(threshold),
-                "at {threshold}"
-            );
-            assert_eq!(one.solved(threshold), threshold == low, "at {threshold}");
-            if threshold == low {
-                assert_eq!(one.confirm_mean, two.confirm_mean);
-            }
-        }
     }
 
     /// The bound by hand, per environment: rewards never positive (Pendulum: the return so
