@@ -537,6 +537,71 @@ mod tests {
         assert_eq!(best_final_return(&mcc, -3.0, mcc.max_episode_steps), -3.0);
     }
 
+    /// A host policy of zero weights: the most probable action 0 (CartPole: always push
+    /// left), or the Gaussian's mean 0 (Pendulum: no torque, a weak policy).
+    fn zero_policy(obs_dim: usize, action: ActionDistribution) -> HostPolicy {
+        HostPolicy::new(&PolicyArch {
+            obs_dim,
+            action,
+            hidden: 8,
+            activation: Activation::Tanh,
+            dropout: 0.0,
+            shared_backbone: false,
+            init: InitScheme::Orthogonal,
+            log_std_init: 0.0,
+            normalize_observations: false,
+        })
+        .unwrap()
+    }
+
+    fn pendulum() -> HostPolicy {
+        zero_policy(3, ActionDistribution::DiagGaussian { action_dim: 1 })
+    }
+
+    /// Pendulum's episodes all end together at the time limit, so no bound on the
+    /// unfinished episodes by the environment's highest return (0) could stop early; the
+    /// return so far (its rewards are never positive) does, before any episode ended.
+    #[test]
+    fn a_weak_pendulum_policy_is_given_up_on_before_its_episodes_end() {
+        let full = evaluate_greedy(pendulum(), "Pendulum-v1", 20, 7, None).unwrap();
+        assert!(full.complete && full.returns.len() == 20);
+        assert!(full.mean < -400.0, "not a weak policy: {}", full.mean);
+        let early = evaluate_greedy(pendulum(), "Pendulum-v1", 20, 7, Some(-200.0)).unwrap();
+        assert!(!early.complete && early.returns.is_empty(), "{early:?}");
+    }
+
+    /// Around the full evaluation's mean, for a task whose episodes end together
+    /// (Pendulum) and one whose episodes end at different steps (CartPole): a threshold the
+    /// mean reaches gets the complete evaluation with the same returns, one it misses is
+    /// not solved; some of those evaluations did stop early.
+    #[test]
+    fn giving_up_never_changes_a_decision() {
+        let mut gave_up = 0;
+        let cases: [(&str, fn() -> HostPolicy); 2] = [
+            ("Pendulum-v1", pendulum),
+            ("CartPole-v1", || {
+                zero_policy(4, ActionDistribution::Categorical { num_actions: 2 })
+            }),
+        ];
+        for (id, make) in cases {
+            let full = evaluate_greedy(make(), id, 30, 3, None).unwrap();
+            let m = full.mean;
+            for t in [m - 100.0, m - 1e-9, m, m + 1e-9, m + 1.0, m + 100.0] {
+                let r = evaluate_greedy(make(), id, 30, 3, Some(t)).unwrap();
+                if m >= t {
+                    assert!(
+                        r.complete && r.returns == full.returns,
+                        "{id} at {t}: {r:?}"
+                    );
+                } else {
+                    assert!(!r.solved(t), "{id} at {t}: {r:?}");
+                }
+                gave_up += !r.complete as u32;
+            }
+        }
+        assert!(gave_up >= 2, "no evaluation stopped early ({gave_up})");
+    }
+
     #[test]
     fn rolling_mean_by_hand() {
         assert_eq!(rolling_mean(&[1.0, 2.0, 3.0, 4.0], 2), 3.5);
