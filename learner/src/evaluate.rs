@@ -76,8 +76,7 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     seed: u64,
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
-    let spec = env_spec(env_id)?;
-    let bests = [AtomicU64::new(part_best(&spec, episodes))];
+    let bests = unreported(1);
     let give_up = give_up_below.map(|threshold| GiveUp {
         threshold,
         episodes,
@@ -105,14 +104,10 @@ pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
     seed: u64,
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
-    let spec = env_spec(env_id)?;
     let parts = policies.len().clamp(1, episodes.max(1));
     // Part k plays episodes [starts[k], starts[k + 1]).
     let starts: Vec<usize> = (0..=parts).map(|k| k * episodes / parts).collect();
-    let bests: Vec<AtomicU64> = starts
-        .windows(2)
-        .map(|w| AtomicU64::new(part_best(&spec, w[1] - w[0])))
-        .collect();
+    let bests = unreported(parts);
     let give_up = |part| {
         give_up_below.map(|threshold| GiveUp {
             threshold,
@@ -150,23 +145,19 @@ pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
     Ok(combine(results.into_iter().collect::<Result<_, _>>()?))
 }
 
-/// `env_id`'s description.
-fn env_spec(env_id: &str) -> Result<proxima_envs::EnvSpec, String> {
-    Ok(proxima_envs::make(env_id)
-        .map_err(|e| e.to_string())?
-        .spec()
-        .clone())
-}
-
-/// The highest sum of returns `episodes` episodes not yet started can reach.
-fn part_best(spec: &proxima_envs::EnvSpec, episodes: usize) -> u64 {
-    (episodes as f64 * best_final_return(spec, 0.0, 0)).to_bits()
+/// The bounds of `parts` parts that have not played a step yet: +inf, so that no part gives
+/// up before every part has stored its own bound (each does after its first step; the
+/// parts' environments are built there, once, and their spec gives the bound).
+fn unreported(parts: usize) -> Vec<AtomicU64> {
+    (0..parts)
+        .map(|_| AtomicU64::new(f64::INFINITY.to_bits()))
+        .collect()
 }
 
 /// The early stop of one part of an evaluation: every part's highest reachable sum of
-/// returns (f64 bits), each written by its part only, and never rising (a step adds at
-/// most what the bound allowed for it), so a part that reads another's older value reads
-/// a bound that still holds.
+/// returns (f64 bits; +inf until the part's first step), each written by its part only,
+/// and never rising (a step adds at most what the bound allowed for it), so a part that
+/// reads another's older value reads a bound that still holds.
 struct GiveUp<'a> {
     threshold: f64,
     /// Episodes of the whole evaluation.

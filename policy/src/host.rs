@@ -541,6 +541,16 @@ mod tests {
         assert_eq!(fast_tanh(0.0), 0.0);
     }
 
+    /// A host policy of `arch` with a fixed pattern of small weights (every output differs).
+    fn patterned(arch: &PolicyArch) -> HostPolicy {
+        let mut host = HostPolicy::new(arch).unwrap();
+        let flat: Vec<f32> = (0..arch.num_params())
+            .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
+            .collect();
+        host.load_flat(&flat).unwrap();
+        host
+    }
+
     /// Many rows at once give, to the bit, what one row at a time gives, for both trunk
     /// layouts and activations; the logits-only call gives the same logits.
     #[test]
@@ -558,11 +568,7 @@ mod tests {
                     log_std_init: 0.0,
                     normalize_observations: false,
                 };
-                let mut host = HostPolicy::new(&arch).unwrap();
-                let flat: Vec<f32> = (0..arch.num_params())
-                    .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
-                    .collect();
-                host.load_flat(&flat).unwrap();
+                let mut host = patterned(&arch);
                 let n = 13;
                 let obs: Vec<f32> = (0..n * 4).map(|i| (i as f32 * 0.37).sin() * 2.0).collect();
                 let (mut logits, mut values) = (vec![0f32; n * 3], vec![0f32; n]);
@@ -607,11 +613,7 @@ mod tests {
                 log_std_init: 0.0,
                 normalize_observations: false,
             };
-            let mut host = HostPolicy::new(&arch).unwrap();
-            let flat: Vec<f32> = (0..arch.num_params())
-                .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
-                .collect();
-            host.load_flat(&flat).unwrap();
+            let mut host = patterned(&arch);
             let n = 37;
             let obs: Vec<f32> = (0..n * 6).map(|i| (i as f32 * 0.37).sin() * 2.0).collect();
             let p = action.param_dim();
@@ -661,11 +663,7 @@ mod tests {
             log_std_init: 0.0,
             normalize_observations: false,
         };
-        let mut host = HostPolicy::new(&arch).unwrap();
-        let flat: Vec<f32> = (0..arch.num_params())
-            .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.4)
-            .collect();
-        host.load_flat(&flat).unwrap();
+        let mut host = patterned(&arch);
         let obs = [0.1f32, 0.2, -0.3, 0.4];
         let (mut l0, mut v0) = ([0f32; 2], [0f32; 1]);
         let (mut l1, mut v1) = ([0f32; 2], [0f32; 1]);
