@@ -82,15 +82,24 @@ fn timed(seconds: f64, samples_per_update: f64, mut update: impl FnMut()) -> f64
     updates as f64 * samples_per_update / start.elapsed().as_secs_f64()
 }
 
-/// Per-repeat samples/s of proxima, of proxima without the fused step (the unfused closed
-/// form, [`PpoUpdater::without_fusion`]) and of the reference, for one minibatch size.
+/// Per-repeat samples/s of one minibatch size: proxima, proxima without the fused step
+/// (the unfused closed form, [`PpoUpdater::without_fusion`]), the reference, and proxima
+/// with the critic's half of each step on a second thread.
+pub struct Measured {
+    pub proxima: Vec<f64>,
+    pub unfused: Vec<f64>,
+    pub reference: Vec<f64>,
+    pub two_threads: Vec<f64>,
+}
+
+/// [`Measured`] for one minibatch size, the four taking turns.
 pub fn measure(
     minibatch: usize,
     samples: usize,
     epochs: u32,
     repeats: usize,
     seconds: f64,
-) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+) -> Result<Measured> {
     let cfg = bench_config(minibatch, samples, epochs);
     tch::manual_seed(1);
     let policy = Policy::new(
@@ -103,10 +112,14 @@ pub fn measure(
         Device::Cpu,
     )?;
     let batch = synthetic_batch(&policy, samples, 2);
-    let mut twin = Policy::new(policy.arch(), Device::Cpu)?;
-    twin.load_flat(&policy.to_flat_vec()?)?;
-    let mut proxima = PpoUpdater::new(policy, &cfg);
-    let mut unfused = PpoUpdater::new(twin, &cfg).without_fusion();
+    let twin = || -> Result<Policy> {
+        let mut twin = Policy::new(policy.arch(), Device::Cpu)?;
+        twin.load_flat(&policy.to_flat_vec()?)?;
+        Ok(twin)
+    };
+    let mut unfused = PpoUpdater::new(twin()?, &cfg).without_fusion();
+    let mut two = PpoUpdater::new(twin()?, &cfg).with_update_threads(2);
+    let mut proxima = PpoUpdater::new(policy, &cfg).with_update_threads(1);
     let mut reference = ReferencePpo::new(&cfg, OBS_DIM, NUM_ACTIONS)?;
     let lr = cfg.learning_rate;
     let per_update = (epochs as usize * samples) as f64;
@@ -114,27 +127,36 @@ pub fn measure(
     let p_steps = proxima.update(&batch, &cfg, lr).gradient_steps;
     let r_steps = reference.update(&batch, &cfg, lr);
     unfused.update(&batch, &cfg, lr);
+    two.update(&batch, &cfg, lr);
     if p_steps != r_steps {
         bail!("proxima took {p_steps} gradient steps per update, the reference {r_steps}");
     }
-    let (mut p_rates, mut u_rates, mut r_rates) = (Vec::new(), Vec::new(), Vec::new());
+    let mut m = Measured {
+        proxima: Vec::new(),
+        unfused: Vec::new(),
+        reference: Vec::new(),
+        two_threads: Vec::new(),
+    };
     for k in 0..repeats {
         // Rotate which goes first, so a slow phase of the machine hits all alike.
-        for turn in [k % 3, (k + 1) % 3, (k + 2) % 3] {
+        for turn in (0..4).map(|i| (k + i) % 4) {
             match turn {
-                0 => p_rates.push(timed(seconds, per_update, || {
+                0 => m.proxima.push(timed(seconds, per_update, || {
                     proxima.update(&batch, &cfg, lr);
                 })),
-                1 => u_rates.push(timed(seconds, per_update, || {
+                1 => m.unfused.push(timed(seconds, per_update, || {
                     unfused.update(&batch, &cfg, lr);
                 })),
-                _ => r_rates.push(timed(seconds, per_update, || {
+                2 => m.reference.push(timed(seconds, per_update, || {
                     reference.update(&batch, &cfg, lr);
+                })),
+                _ => m.two_threads.push(timed(seconds, per_update, || {
+                    two.update(&batch, &cfg, lr);
                 })),
             }
         }
     }
-    Ok((p_rates, u_rates, r_rates))
+    Ok(m)
 }
 
 /// Per-repeat samples/s of proxima's update alone, for one minibatch size.
@@ -174,9 +196,15 @@ pub fn measure_proxima(
 pub fn run(opts: &LearnerBenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for &mb in &opts.minibatches {
-        let (p, u, r) = measure(mb, opts.samples, opts.epochs, opts.repeats, opts.seconds)?;
+        let Measured {
+            proxima: p,
+            unfused: u,
+            reference: r,
+            two_threads: t,
+        } = measure(mb, opts.samples, opts.epochs, opts.repeats, opts.seconds)?;
         let ratios: Vec<f64> = p.iter().zip(&r).map(|(a, b)| a / b).collect();
         let fusion: Vec<f64> = p.iter().zip(&u).map(|(a, b)| a / b).collect();
+        let threading: Vec<f64> = t.iter().zip(&p).map(|(a, b)| a / b).collect();
         let case = format!("minibatch {mb}");
         progress(&format!(
             "learner: {case}: proxima {:.0}, reference {:.0} samples/s",
@@ -211,6 +239,20 @@ pub fn run(opts: &LearnerBenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<Ro
             "proxima / unfused",
             "ratio",
             fusion,
+        ));
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "proxima, critic's half on a 2nd thread",
+            "samples/s",
+            t,
+        ));
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "2 update threads / 1",
+            "ratio",
+            threading,
         ));
     }
     Ok(rows)

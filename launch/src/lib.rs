@@ -135,6 +135,9 @@ pub struct LaunchArgs {
     /// With --join: give up after this many seconds without the learner's host
     #[arg(long, default_value_t = 60.0)]
     pub learner_timeout: f64,
+    /// The learner's threads per gradient step (its --update-threads): 2 runs the critic's half beside the actor's, same numbers; default 2 on a machine of two cores or more
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub update_threads: Option<u32>,
     /// With --listen/--join: the bridge propagates every N ms instead of waking on events
     #[arg(long, hide = true)]
     pub bridge_poll_ms: Option<u64>,
@@ -507,6 +510,9 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         }
         if resume {
             c.arg("--resume");
+        }
+        if let Some(n) = args.update_threads {
+            c.arg("--update-threads").arg(n.to_string());
         }
         c
     };

@@ -370,6 +370,7 @@ mod tests {
     /// same minibatch: the gradients agree to float rounding, and so do the loss terms.
     #[test]
     fn gradient_matches_autograd_for_every_option() {
+        let _rng = crate::test_rng::exclusive();
         let mut cases = 0;
         for shared in [false, true] {
             for activation in [Activation::Tanh, Activation::Relu] {
@@ -425,6 +426,7 @@ mod tests {
     /// sides, and clipped values that win the value loss's maximum.
     #[test]
     fn test_minibatch_exercises_both_clips() {
+        let _rng = crate::test_rng::exclusive();
         let cfg = PpoConfig::fast();
         tch::manual_seed(0);
         let policy = Policy::new(&cfg.policy_arch(OBS as usize, CATEGORICAL), Device::Cpu).unwrap();
@@ -452,6 +454,7 @@ mod tests {
     /// closed form and with autograd end at the same parameters.
     #[test]
     fn update_matches_autograd_update() {
+        let _rng = crate::test_rng::exclusive();
         for (samples, shuffle) in [(256, true), (250, false)] {
             let mut cfg = PpoConfig::fast();
             cfg.batch_size = 64;
@@ -501,6 +504,7 @@ mod tests {
     /// Dropout stays with autograd.
     #[test]
     fn dropout_uses_autograd() {
+        let _rng = crate::test_rng::exclusive();
         let mut cfg = PpoConfig::fast();
         cfg.dropout = 0.1;
         let policy = Policy::new(&cfg.policy_arch(4, CATEGORICAL), Device::Cpu).unwrap();

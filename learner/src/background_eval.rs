@@ -157,6 +157,7 @@ mod tests {
 
     #[test]
     fn evaluates_a_snapshot_off_the_calling_thread() {
+        let _rng = crate::test_rng::exclusive();
         let arch = PolicyArch {
             obs_dim: 4,
             action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },

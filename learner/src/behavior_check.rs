@@ -116,6 +116,7 @@ mod tests {
 
     #[test]
     fn log_probs_by_hand() {
+        let _rng = crate::test_rng::exclusive();
         // Logits [0, ln 3]: probabilities 1/4 and 3/4.
         let c = ActionDistribution::Categorical { num_actions: 2 };
         let logits = [0.0, 3f32.ln()];
@@ -145,6 +146,7 @@ mod tests {
 
     #[test]
     fn recent_versions_are_replayed_and_old_ones_forgotten() {
+        let _rng = crate::test_rng::exclusive();
         let arch = PolicyArch {
             obs_dim: 2,
             action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },

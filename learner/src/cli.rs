@@ -39,6 +39,10 @@ pub struct Args {
     /// libtorch threads of the update (the machine's cores are shared by all processes)
     #[arg(long, default_value_t = 1)]
     torch_threads: i32,
+    /// Threads of each gradient step: 2 runs the critic's half beside the actor's (the same
+    /// numbers, bit for bit); default 2 where the machine has two cores or more, else 1
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
+    update_threads: Option<u32>,
     /// Print only the final lines
     #[arg(long)]
     quiet: bool,
@@ -121,6 +125,9 @@ pub fn main(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> ! {
         crate::exit_now(0);
     }
     tch::set_num_threads(args.torch_threads.max(1));
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let update_threads = args.update_threads.map_or(cores.min(2), |n| n as usize);
+    crate::update::set_default_update_threads(update_threads);
     proxima_protocol::shutdown::install();
     let in_process =
         args.in_process || cfg.advantage == crate::config::AdvantageKind::EpisodeReturns;

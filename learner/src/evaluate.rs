@@ -76,7 +76,8 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     seed: u64,
     give_up_below: Option<f64>,
 ) -> Result<EvalResult, String> {
-    let bests = unreported(1);
+    let envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
+    let bests = [starting_bound(&envs)];
     let give_up = give_up_below.map(|threshold| GiveUp {
         threshold,
         episodes,
@@ -85,8 +86,7 @@ pub fn evaluate_greedy<P: ActingPolicy>(
     });
     Ok(combine(vec![play_greedy(
         policy,
-        env_id,
-        episodes,
+        envs,
         seed,
         give_up.as_ref(),
     )?]))
@@ -107,7 +107,14 @@ pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
     let parts = policies.len().clamp(1, episodes.max(1));
     // Part k plays episodes [starts[k], starts[k + 1]).
     let starts: Vec<usize> = (0..=parts).map(|k| k * episodes / parts).collect();
-    let bests = unreported(parts);
+    // Every part's environments are built here, before any part plays, so that each part's
+    // bound holds from the first step whatever order the threads run in (a part still
+    // unbuilt would leave the others nothing to give up on).
+    let part_envs: Vec<VecEnv> = starts
+        .windows(2)
+        .map(|w| VecEnv::new(env_id, w[1] - w[0]).map_err(|e| e.to_string()))
+        .collect::<Result<_, _>>()?;
+    let bests: Vec<AtomicU64> = part_envs.iter().map(starting_bound).collect();
     let give_up = |part| {
         give_up_below.map(|threshold| GiveUp {
             threshold,
@@ -117,23 +124,17 @@ pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
         })
     };
     let results: Vec<Result<Part, String>> = std::thread::scope(|s| {
-        let mut rest = policies.iter_mut().take(parts);
-        let first = rest.next().expect("at least one policy");
+        let mut rest = policies.iter_mut().zip(part_envs);
+        let (first, first_envs) = rest.next().expect("at least one policy");
         let handles: Vec<_> = rest
             .enumerate()
-            .map(|(k, policy)| {
-                let (n, part_seed) = (starts[k + 2] - starts[k + 1], seed + starts[k + 1] as u64);
+            .map(|(k, (policy, envs))| {
+                let part_seed = seed + starts[k + 1] as u64;
                 let give_up = give_up(k + 1);
-                s.spawn(move || play_greedy(policy, env_id, n, part_seed, give_up.as_ref()))
+                s.spawn(move || play_greedy(policy, envs, part_seed, give_up.as_ref()))
             })
             .collect();
-        let mut results = vec![play_greedy(
-            first,
-            env_id,
-            starts[1],
-            seed,
-            give_up(0).as_ref(),
-        )];
+        let mut results = vec![play_greedy(first, first_envs, seed, give_up(0).as_ref())];
         for h in handles {
             results.push(
                 h.join()
@@ -145,18 +146,15 @@ pub fn evaluate_greedy_split<P: ActingPolicy + Send>(
     Ok(combine(results.into_iter().collect::<Result<_, _>>()?))
 }
 
-/// The bounds of `parts` parts that have not played a step yet: +inf, so that no part gives
-/// up before every part has stored its own bound (each does after its first step; the
-/// parts' environments are built there, once, and their spec gives the bound).
-fn unreported(parts: usize) -> Vec<AtomicU64> {
-    (0..parts)
-        .map(|_| AtomicU64::new(f64::INFINITY.to_bits()))
-        .collect()
+/// The highest sum of returns the episodes `envs` will play can reach before any has
+/// started (f64 bits).
+fn starting_bound(envs: &VecEnv) -> AtomicU64 {
+    let best = best_final_return(envs.spec(), 0.0, 0);
+    AtomicU64::new((envs.num_envs() as f64 * best).to_bits())
 }
 
 /// The early stop of one part of an evaluation: every part's highest reachable sum of
-/// returns (f64 bits; +inf until the part's first step), each written by its part only,
-/// and never rising (a step adds at most what the bound allowed for it), so a part that
+/// returns (f64 bits), each written by its part only, and never rising (a step adds at most what the bound allowed for it), so a part that
 /// reads another's older value reads a bound that still holds.
 struct GiveUp<'a> {
     threshold: f64,
@@ -194,16 +192,15 @@ fn combine(parts: Vec<Part>) -> EvalResult {
     EvalResult::from_returns(all.into_iter().flatten().collect(), complete)
 }
 
-/// Plays `episodes` greedy episodes (episode i seeded with `seed + i`) until all have
+/// Plays one greedy episode on each of `envs` (episode i seeded with `seed + i`) until all have
 /// finished or `give_up` finds the evaluation hopeless.
 fn play_greedy<P: ActingPolicy>(
     mut policy: P,
-    env_id: &str,
-    episodes: usize,
+    mut envs: VecEnv,
     seed: u64,
     give_up: Option<&GiveUp<'_>>,
 ) -> Result<Part, String> {
-    let mut envs = VecEnv::new(env_id, episodes).map_err(|e| e.to_string())?;
+    let episodes = envs.num_envs();
     let dist = policy.arch().action;
     let mut stepper = ActionStepper::new(dist, &envs.spec().action_space, episodes)?;
     let spec = envs.spec().clone();

@@ -1,93 +1,56 @@
-//! The closed-form gradient step of [`crate::analytic`] with the actor and the critic side
-//! by side, for the CPU: each layer of both networks is one batched matmul (batch 2), the
+//! The closed-form gradient step of [`crate::analytic`] for the CPU, one network at a time:
+//! the actor and the critic are separate networks whose gradients meet only in the global
+//! norm of gradient clipping, so each is a [`Net`] of its own (three matmuls forward, five
+//! backward, its part of the loss, its part of the squared norm, its Adam), and a step can
+//! run the critic's half on a second thread beside the actor's (`with_critic_thread`). The
 //! loss, the activations' backward pass, gradient clipping and Adam are plain loops over the
 //! tensors' memory, and every work buffer is made once per minibatch size. It covers both
 //! action distributions: the categorical policy's logits and the diagonal Gaussian's mean
 //! are the actor head's outputs, and the Gaussian's state-independent `log_std` is one more
-//! parameter tensor of its own (its gradient summed over the minibatch, Adam over it too).
+//! parameter tensor of the actor (its gradient summed over the minibatch, Adam over it too).
 //!
 //! Why: at the fast preset's sizes a step of [`crate::analytic::AnalyticGrad`] is about 75
 //! libtorch calls of a few microseconds each, and its matmuls are a third of its time (the
 //! Gaussian policy, which the unfused closed form does not cover, takes autograd: more
-//! still). Here a step is 10 libtorch calls (8 batched matmuls and 2 in-place activations);
-//! what the other calls did costs a few microseconds as loops over a few thousand floats.
+//! still). Here a network's half of a step is 10 libtorch calls (8 matmuls and 2 in-place
+//! activations); what the other calls did costs a few microseconds as loops over a few
+//! thousand floats. On two threads the halves overlap: a learner's update is most of a
+//! run's time, and the second core is otherwise idle while the actors wait for weights.
+//!
+//! The halves do the same arithmetic in the same order on one thread or two, and the norm
+//! is the actor's squared norm plus the critic's, so a run's numbers do not depend on the
+//! number of threads (tested bit for bit).
 //!
 //! The network's parameters stay where they are, in the policy's flat buffer in
 //! [`proxima_policy::PolicyArch::layout`] order (what the actors, checkpoints and PyTorch
-//! see); this module keeps a copy of them arranged for the batched matmuls (`[2, out, in]`
-//! per layer, the critic's head padded to the actor's head with zero rows), which its Adam
-//! step writes together with the flat buffer, and gradients in that arrangement. Adam's
-//! moments stay in [`FlatAdam`] in layout order. The arithmetic is the closed form's;
-//! sums run in another order, so results agree to float rounding (tested against autograd).
+//! see); each [`Net`] keeps a copy of its parameters as matrices (`[out, in]` per layer),
+//! which its Adam step writes together with the flat buffer, and gradients shaped alike.
+//! Adam's moments stay in [`FlatAdam`] in layout order. The arithmetic is the closed
+//! form's; sums run in another order, so results agree to float rounding (tested against
+//! autograd).
 
 use crate::analytic::{Minibatch, Term};
 use crate::config::{PpoConfig, Reduction, ValueLossKind};
 use crate::distribution::HALF_LN_2PI;
 use crate::network::Policy;
 use crate::optim::FlatAdam;
+use crossbeam::channel::{bounded, unbounded, Receiver, Sender, TryRecvError};
 use proxima_policy::{ActionDistribution, Activation, OBS_NORM_CLIP, OBS_NORM_EPSILON};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};
 
-/// One parameter tensor's place in both arrangements: `len` floats at `flat` in the
-/// policy's buffer and at `fused` in `tensor` (an index into [`FusedStep::weights`] and
-/// [`FusedStep::grads`]).
+/// One parameter tensor of a [`Net`]: `len` floats at `flat` in the policy's buffer, all
+/// of `tensor` (an index into [`Net::weights`] and [`Net::grads`]).
 #[derive(Clone, Copy, Debug)]
 struct Segment {
     tensor: usize,
-    fused: usize,
     flat: usize,
     len: usize,
 }
 
-/// The work buffers of one minibatch size `b`: `[2, b, ·]`, network first (actor 0,
-/// critic 1).
-struct Work {
-    b: usize,
-    /// `[b, obs_dim]` the (normalised) observations, and the same expanded to `[2, b, obs_dim]`.
-    x: Tensor,
-    x2: Tensor,
-    h1: Tensor,
-    h2: Tensor,
-    /// `[2, b, a]`: the actor's logits, the critic's value in column 0 (other columns 0).
-    out: Tensor,
-    /// Gradients of `out`, `h2`, `h1` (the last two overwritten by the pre-activation ones).
-    dout: Tensor,
-    dh2: Tensor,
-    dh1: Tensor,
-    /// Transposed views `[2, ·, b]`.
-    dout_t: Tensor,
-    dh2_t: Tensor,
-    dh1_t: Tensor,
-}
-
-impl Work {
-    fn new(b: usize, obs_dim: usize, hidden: usize, heads: usize) -> Self {
-        let opts = (Kind::Float, Device::Cpu);
-        let (b, d, h, a) = (b as i64, obs_dim as i64, hidden as i64, heads as i64);
-        let x = Tensor::zeros([b, d], opts);
-        let x2 = x.expand([2, b, d], false);
-        let dout = Tensor::zeros([2, b, a], opts);
-        let dh2 = Tensor::zeros([2, b, h], opts);
-        let dh1 = Tensor::zeros([2, b, h], opts);
-        Self {
-            b: b as usize,
-            x2,
-            x,
-            h1: Tensor::zeros([2, b, h], opts),
-            h2: Tensor::zeros([2, b, h], opts),
-            out: Tensor::zeros([2, b, a], opts),
-            dout_t: dout.transpose(1, 2),
-            dh2_t: dh2.transpose(1, 2),
-            dh1_t: dh1.transpose(1, 2),
-            dout,
-            dh2,
-            dh1,
-        }
-    }
-}
-
-/// Layer indices into [`FusedStep::weights`]: `[w1, b1, w2, b2, w3, b3]`, then the
-/// Gaussian's `log_std` `[a]` (actor only, not in the matmuls) where the policy has one.
+/// Layer indices into [`Net::weights`]: `[w1, b1, w2, b2, w3, b3]`, then the Gaussian's
+/// `log_std` `[a]` (the actor's, not in the matmuls) where the policy has one.
 const W1: usize = 0;
 const B1: usize = 1;
 const W2: usize = 2;
@@ -96,28 +59,204 @@ const W3: usize = 4;
 const B3: usize = 5;
 const LOG_STD: usize = 6;
 
-/// The fused gradient step of one network (see the module comment).
-pub struct FusedStep {
-    activation: Activation,
-    obs_dim: usize,
-    hidden: usize,
-    /// The actor head's width (the categorical policy's actions, the Gaussian's action
-    /// dimensions), which the critic's is padded to.
-    actions: usize,
-    /// Whether the policy is the diagonal Gaussian (else categorical).
-    gaussian: bool,
-    /// Flat-buffer offsets of `obs_rms.mean` and `.var`, when the policy normalises.
-    obs_rms: Option<(usize, usize)>,
-    /// `[2, h, d]`, `[2, 1, h]`, `[2, h, h]`, `[2, 1, h]`, `[2, a, h]`, `[2, 1, a]`, and
-    /// for the Gaussian `log_std` `[a]`.
-    weights: Vec<Tensor>,
-    /// `weights[W1..=B3]` transposed `[2, in, out]` (views), at the weights' indices.
-    weights_t: [Tensor; 6],
-    /// Gradients, shaped and arranged as `weights`.
-    grads: Vec<Tensor>,
-    segments: Vec<Segment>,
-    /// One per minibatch size met (an epoch has at most two: full and the remainder).
-    work: Vec<Work>,
+/// The work buffers of one network for one minibatch size `b`.
+struct NetWork {
+    b: usize,
+    /// `[b, obs_dim]` the (normalised) observations: one tensor shared by both networks.
+    x: Tensor,
+    h1: Tensor,
+    h2: Tensor,
+    /// `[b, heads]`: the actor's logits or mean, the critic's value.
+    out: Tensor,
+    /// Gradients of `out`, `h2`, `h1` (the last two overwritten by the pre-activation ones).
+    dout: Tensor,
+    dh2: Tensor,
+    dh1: Tensor,
+    /// Transposed views.
+    dout_t: Tensor,
+    dh2_t: Tensor,
+    dh1_t: Tensor,
+}
+
+impl NetWork {
+    fn new(x: &Tensor, hidden: usize, heads: usize) -> Self {
+        let opts = (Kind::Float, Device::Cpu);
+        let b = x.size()[0];
+        let (h, a) = (hidden as i64, heads as i64);
+        let dout = Tensor::zeros([b, a], opts);
+        let dh2 = Tensor::zeros([b, h], opts);
+        let dh1 = Tensor::zeros([b, h], opts);
+        Self {
+            b: b as usize,
+            x: x.shallow_clone(),
+            h1: Tensor::zeros([b, h], opts),
+            h2: Tensor::zeros([b, h], opts),
+            out: Tensor::zeros([b, a], opts),
+            dout_t: dout.tr(),
+            dh2_t: dh2.tr(),
+            dh1_t: dh1.tr(),
+            dout,
+            dh2,
+            dh1,
+        }
+    }
+}
+
+/// What the loss needs of the configuration, for a minibatch of `b` samples.
+#[derive(Clone, Copy)]
+struct LossScalars {
+    epsilon: f32,
+    /// The policy loss's factor per sample (1/b for the mean, 1 for the sum).
+    policy_scale: f32,
+    entropy_on: bool,
+    entropy_scale: f32,
+    value_loss: ValueLossKind,
+    clip_value_loss: bool,
+    /// `d loss / d value` per unit of the value's error (or its clamp, for smooth L1).
+    value_scale: f32,
+}
+
+impl LossScalars {
+    fn new(cfg: &PpoConfig, b: usize) -> Self {
+        let per_sample = |r: Reduction| match r {
+            Reduction::Mean => 1.0 / b as f64,
+            Reduction::Sum => 1.0,
+        };
+        let policy_scale = per_sample(cfg.policy_loss_reduction);
+        let slope = match cfg.value_loss {
+            ValueLossKind::Mse => 2.0,
+            ValueLossKind::SmoothL1 => 1.0,
+        };
+        Self {
+            epsilon: cfg.epsilon as f32,
+            policy_scale: policy_scale as f32,
+            entropy_on: cfg.entropy_coefficient > 0.0,
+            entropy_scale: (cfg.entropy_coefficient * policy_scale) as f32,
+            value_loss: cfg.value_loss,
+            clip_value_loss: cfg.clip_value_loss,
+            value_scale: (slope * per_sample(cfg.value_loss_reduction) * cfg.value_coefficient)
+                as f32,
+        }
+    }
+
+    /// One sample's value loss.
+    fn per_value(&self, v: f32, r: f32) -> f32 {
+        let e = v - r;
+        match self.value_loss {
+            ValueLossKind::Mse => e * e,
+            ValueLossKind::SmoothL1 => {
+                if e.abs() < 1.0 {
+                    0.5 * e * e
+                } else {
+                    e.abs() - 0.5
+                }
+            }
+        }
+    }
+}
+
+/// Sums over a minibatch of the policy's loss terms: surrogate, entropy, approximate KL,
+/// clipped samples.
+type PolicySums = [f64; 4];
+
+/// The loss terms `[Term::COUNT]` as [`crate::analytic::loss_terms`] from the sums of both
+/// networks' terms over a minibatch of `b`.
+fn loss_terms(cfg: &PpoConfig, policy: PolicySums, value_loss_sum: f64, b: usize) -> Tensor {
+    let reduce = |sum: f64, r: Reduction| match r {
+        Reduction::Mean => sum / b as f64,
+        Reduction::Sum => sum,
+    };
+    let mut objective = reduce(policy[0], cfg.policy_loss_reduction);
+    if cfg.entropy_coefficient > 0.0 {
+        objective += reduce(policy[1], cfg.policy_loss_reduction) * cfg.entropy_coefficient;
+    }
+    let n = b as f64;
+    let mut t = [0f32; Term::COUNT];
+    t[Term::PolicyLoss as usize] = -objective as f32;
+    t[Term::ValueLoss as usize] = reduce(value_loss_sum, cfg.value_loss_reduction) as f32;
+    t[Term::Entropy as usize] = (policy[1] / n) as f32;
+    t[Term::ApproxKl as usize] = (policy[2] / n) as f32;
+    t[Term::ClipFraction as usize] = (policy[3] / n) as f32;
+    Tensor::from_slice(&t)
+}
+
+/// Floats of a buffer lent to the critic's thread for one step (a minibatch column, the
+/// policy's flat buffer, Adam's moments): the step that lends them does not return before
+/// that thread is done reading the columns, and the end of an update waits for its Adam
+/// ([`FusedStep::settle`]); the two threads write disjoint ranges of the buffers.
+#[derive(Clone, Copy)]
+struct Lent {
+    ptr: *mut f32,
+    len: usize,
+}
+
+// SAFETY: see the type's comment: a `Lent` is only dereferenced while its buffer is alive
+// and no other thread touches the same floats.
+unsafe impl Send for Lent {}
+
+impl Lent {
+    fn of(t: &Tensor) -> Self {
+        debug_assert!(t.is_contiguous() && t.kind() == Kind::Float && t.device() == Device::Cpu);
+        Self {
+            ptr: t.data_ptr() as *mut f32,
+            len: t.numel(),
+        }
+    }
+
+    /// Floats `[start, start + len)`.
+    ///
+    /// # Safety
+    /// The buffer is alive and no one else reads or writes that range meanwhile.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn range(&self, start: usize, len: usize) -> &mut [f32] {
+        assert!(start + len <= self.len, "a lent range out of its buffer");
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), len) }
+    }
+}
+
+/// One Adam step as both networks take it: the clip factor of the global norm and Adam's
+/// coefficients at this step, on the flat buffer and the moments.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    scale: f32,
+    w1: f32,
+    b2: f32,
+    c2: f32,
+    sqrt_bias2: f32,
+    eps: f32,
+    step: f32,
+    flat: Lent,
+    exp_avg: Lent,
+    exp_avg_sq: Lent,
+}
+
+impl AdamStep {
+    /// The step after a gradient of `norm` (finite), clipped to `max_norm` (none when 0) at
+    /// `lr`; counts the step in `adam`.
+    fn next(adam: &mut FlatAdam, flat: &Tensor, norm: f64, max_norm: f64, lr: f64) -> Self {
+        let coef = max_norm / (norm + 1e-6);
+        let scale = if max_norm > 0.0 && coef < 1.0 {
+            coef as f32
+        } else {
+            1.0
+        };
+        adam.step += 1;
+        let t = adam.step as i32;
+        let bias1 = 1.0 - adam.beta1.powi(t);
+        let bias2 = 1.0 - adam.beta2.powi(t);
+        Self {
+            scale,
+            w1: (1.0 - adam.beta1) as f32,
+            b2: adam.beta2 as f32,
+            c2: (1.0 - adam.beta2) as f32,
+            sqrt_bias2: bias2.sqrt() as f32,
+            eps: adam.epsilon as f32,
+            step: (-lr / bias1) as f32,
+            flat: Lent::of(flat),
+            exp_avg: Lent::of(&adam.exp_avg),
+            exp_avg_sq: Lent::of(&adam.exp_avg_sq),
+        }
+    }
 }
 
 /// `t`'s floats (a contiguous f32 CPU tensor).
@@ -145,32 +284,43 @@ fn column(t: &Tensor) -> Tensor {
     }
 }
 
-impl FusedStep {
-    /// Whether this step covers `policy`: a categorical or diagonal Gaussian policy with a
-    /// separate actor and critic, no dropout, on the CPU (everything else keeps
-    /// [`crate::analytic`] or autograd).
-    pub fn supports(policy: &Policy) -> bool {
-        let arch = policy.arch();
-        arch.dropout == 0.0 && !arch.shared_backbone && policy.device() == Device::Cpu
-    }
+/// One network of the policy, the actor or the critic: its copy of the parameters, its
+/// gradients, its work buffers.
+struct Net {
+    activation: Activation,
+    hidden: usize,
+    /// The head's width: the actor's outputs (the categorical policy's actions, the
+    /// Gaussian's action dimensions), 1 for the critic.
+    heads: usize,
+    /// Whether this is the diagonal Gaussian policy's actor (it has `log_std`).
+    gaussian: bool,
+    /// `[h, d]`, `[1, h]`, `[h, h]`, `[1, h]`, `[heads, h]`, `[1, heads]`, and for the
+    /// Gaussian's actor `log_std` `[heads]`.
+    weights: Vec<Tensor>,
+    /// `weights[W1..=B3]`, the matrices transposed `[in, out]` (views), at the weights' indices.
+    weights_t: [Tensor; 6],
+    /// Gradients, shaped as `weights`.
+    grads: Vec<Tensor>,
+    segments: Vec<Segment>,
+    /// One per minibatch size met (an epoch has at most two: full and the remainder).
+    work: Vec<NetWork>,
+}
 
-    /// The step for `policy` (one that [`FusedStep::supports`]), its weights copied in.
-    pub fn new(policy: &Policy) -> Self {
+impl Net {
+    /// The actor (`critic` false) or the critic of `policy`.
+    fn new(policy: &Policy, critic: bool) -> Self {
         let arch = policy.arch();
-        let gaussian = matches!(arch.action, ActionDistribution::DiagGaussian { .. });
-        let heads = arch.action.head_outputs();
+        let gaussian = !critic && matches!(arch.action, ActionDistribution::DiagGaussian { .. });
+        let heads = if critic {
+            1
+        } else {
+            arch.action.head_outputs()
+        };
         let (d, h, a) = (arch.obs_dim as i64, arch.hidden as i64, heads as i64);
         let opts = (Kind::Float, Device::Cpu);
-        let shapes: [[i64; 3]; 6] = [
-            [2, h, d],
-            [2, 1, h],
-            [2, h, h],
-            [2, 1, h],
-            [2, a, h],
-            [2, 1, a],
-        ];
+        let shapes: [&[i64]; 6] = [&[h, d], &[1, h], &[h, h], &[1, h], &[a, h], &[1, a]];
         let tensors = || -> Vec<Tensor> {
-            let mut v: Vec<Tensor> = shapes.iter().map(|s| Tensor::zeros(s, opts)).collect();
+            let mut v: Vec<Tensor> = shapes.iter().map(|s| Tensor::zeros(*s, opts)).collect();
             if gaussian {
                 v.push(Tensor::zeros([a], opts));
             }
@@ -179,205 +329,160 @@ impl FusedStep {
         let (weights, grads) = (tensors(), tensors());
         let weights_t = std::array::from_fn(|i| {
             if i % 2 == 0 {
-                weights[i].transpose(1, 2)
+                weights[i].tr()
             } else {
                 weights[i].shallow_clone()
             }
         });
         let layout = policy.layout();
         let idx = arch.layer_indices();
+        let trunk = if critic { idx.critic } else { idx.actor };
         let mut segments = Vec::new();
-        for (net, trunk) in [idx.actor, idx.critic].into_iter().enumerate() {
-            for (layer, &w) in trunk.iter().enumerate() {
-                for (part, entry) in [(0, w), (1, w + 1)] {
-                    let tensor = 2 * layer + part;
-                    let per_net = (shapes[tensor][1] * shapes[tensor][2]) as usize;
-                    segments.push(Segment {
-                        tensor,
-                        fused: net * per_net,
-                        flat: layout[entry].offset,
-                        len: layout[entry].len,
-                    });
-                }
+        for (layer, &w) in trunk.iter().enumerate() {
+            for (part, entry) in [(0, w), (1, w + 1)] {
+                let tensor = 2 * layer + part;
+                assert_eq!(layout[entry].len, weights[tensor].numel());
+                segments.push(Segment {
+                    tensor,
+                    flat: layout[entry].offset,
+                    len: layout[entry].len,
+                });
             }
         }
-        if let Some(i) = idx.log_std {
+        if let (Some(i), true) = (idx.log_std, gaussian) {
             segments.push(Segment {
                 tensor: LOG_STD,
-                fused: 0,
                 flat: layout[i].offset,
                 len: layout[i].len,
             });
         }
-        let obs_rms = idx
-            .obs_rms
-            .map(|i| (layout[i].offset, layout[i + 1].offset));
-        let mut step = Self {
+        Self {
             activation: arch.activation,
-            obs_dim: arch.obs_dim,
             hidden: arch.hidden,
-            actions: heads,
+            heads,
             gaussian,
-            obs_rms,
             weights,
             weights_t,
             grads,
             segments,
             work: Vec::new(),
-        };
-        step.load_weights(policy.flat());
-        step
-    }
-
-    /// Copies the parameters from the policy's flat buffer (after anything but this
-    /// module's Adam changed them: a load, a resume).
-    pub fn load_weights(&mut self, flat: &Tensor) {
-        let src = floats(flat);
-        for s in &self.segments {
-            floats_mut(&self.weights[s.tensor])[s.fused..s.fused + s.len]
-                .copy_from_slice(&src[s.flat..s.flat + s.len]);
         }
     }
 
-    fn work_index(&mut self, b: usize) -> usize {
+    /// Copies this network's parameters from the policy's flat buffer.
+    fn load_weights(&mut self, src: &[f32]) {
+        for s in &self.segments {
+            floats_mut(&self.weights[s.tensor]).copy_from_slice(&src[s.flat..s.flat + s.len]);
+        }
+    }
+
+    /// This network's gradient into its places of a flat `[P]` buffer.
+    fn write_grad(&self, out: &mut [f32]) {
+        for s in &self.segments {
+            out[s.flat..s.flat + s.len].copy_from_slice(floats(&self.grads[s.tensor]));
+        }
+    }
+
+    /// The work buffers for the minibatch size of `x`, made on first use.
+    fn work_for(&mut self, x: &Tensor) -> usize {
+        let b = x.size()[0] as usize;
         match self.work.iter().position(|w| w.b == b) {
             Some(i) => i,
             None => {
-                self.work
-                    .push(Work::new(b, self.obs_dim, self.hidden, self.actions));
+                self.work.push(NetWork::new(x, self.hidden, self.heads));
                 self.work.len() - 1
             }
         }
     }
 
-    fn activate(&self, t: &mut Tensor) {
+    fn work(&self, b: usize) -> &NetWork {
+        self.work
+            .iter()
+            .find(|w| w.b == b)
+            .expect("work buffers are made before a step")
+    }
+
+    fn activate(&self, t: &Tensor) {
         let _ = match self.activation {
-            Activation::Tanh => t.tanh_(),
-            Activation::Relu => t.relu_(),
+            Activation::Tanh => t.shallow_clone().tanh_(),
+            Activation::Relu => t.shallow_clone().relu_(),
         };
     }
 
+    /// Three matmuls: the head's outputs for the observations in `w.x`.
+    fn forward(&self, w: &NetWork) {
+        let wt = &self.weights_t;
+        let _ = self.weights[B1].addmm_out(&w.h1, &w.x, &wt[W1]);
+        self.activate(&w.h1);
+        let _ = self.weights[B2].addmm_out(&w.h2, &w.h1, &wt[W2]);
+        self.activate(&w.h2);
+        let _ = self.weights[B3].addmm_out(&w.out, &w.h2, &wt[W3]);
+    }
+
+    /// Five matmuls, the activations and bias sums as loops: the gradients from `w.dout`
+    /// (and the head bias's gradient, which the loss rows wrote).
+    fn backward(&self, w: &NetWork) {
+        let g = &self.grads;
+        let _ = w.dout_t.mm_out(&g[W3], &w.h2);
+        let _ = w.dout.mm_out(&w.dh2, &self.weights[W3]);
+        self.activation_backward(&w.dh2, &w.h2, &g[B2], w.b);
+        let _ = w.dh2_t.mm_out(&g[W2], &w.h1);
+        let _ = w.dh2.mm_out(&w.dh1, &self.weights[W2]);
+        self.activation_backward(&w.dh1, &w.h1, &g[B1], w.b);
+        let _ = w.dh1_t.mm_out(&g[W1], &w.x);
+    }
+
     /// `dh` (overwritten with `d loss / d z`) from the activation's output `h`, and the bias
-    /// gradient `[2, 1, width]` (the sum over the minibatch).
+    /// gradient `[1, width]` (the sum over the minibatch).
     fn activation_backward(&self, dh: &Tensor, h: &Tensor, bias_grad: &Tensor, b: usize) {
         let (dh, h, gb) = (floats_mut(dh), floats(h), floats_mut(bias_grad));
         let w = self.hidden;
         gb.fill(0.0);
-        for net in 0..2 {
-            let gb = &mut gb[net * w..(net + 1) * w];
-            for row in 0..b {
-                let at = (net * b + row) * w;
-                let (dz, h) = (&mut dh[at..at + w], &h[at..at + w]);
-                match self.activation {
-                    Activation::Tanh => {
-                        for j in 0..w {
-                            dz[j] *= 1.0 - h[j] * h[j];
-                        }
+        for row in 0..b {
+            let at = row * w;
+            let (dz, h) = (&mut dh[at..at + w], &h[at..at + w]);
+            match self.activation {
+                Activation::Tanh => {
+                    for j in 0..w {
+                        dz[j] *= 1.0 - h[j] * h[j];
                     }
-                    Activation::Relu => {
-                        for j in 0..w {
-                            if h[j] <= 0.0 {
-                                dz[j] = 0.0;
-                            }
+                }
+                Activation::Relu => {
+                    for j in 0..w {
+                        if h[j] <= 0.0 {
+                            dz[j] = 0.0;
                         }
                     }
                 }
-                for j in 0..w {
-                    gb[j] += dz[j];
-                }
+            }
+            for j in 0..w {
+                gb[j] += dz[j];
             }
         }
     }
 
-    /// The gradient of the PPO loss on `mb` into this step's gradient buffers (the policy's
-    /// parameters are read from this step's copy, its observation statistics from `flat`);
-    /// with `measure`, the loss terms `[Term::COUNT]` as [`crate::analytic::loss_terms`].
-    pub fn loss_and_grad(
-        &mut self,
-        mb: &Minibatch,
-        cfg: &PpoConfig,
-        measure: bool,
-        flat: &Tensor,
-    ) -> Option<Tensor> {
-        let _guard = tch::no_grad_guard();
-        let b = mb.obs.size()[0] as usize;
-        let k = self.work_index(b);
-        let w = &self.work[k];
-        let (d, a) = (self.obs_dim, self.actions);
-
-        // Observations into the work buffer, normalised as Policy::normalized_obs.
-        {
-            let (x, obs) = (floats_mut(&w.x), column(&mb.obs));
-            let obs = floats(&obs);
-            match self.obs_rms {
-                None => x.copy_from_slice(&obs[..b * d]),
-                Some((mean, var)) => {
-                    let p = floats(flat);
-                    for (i, (x, o)) in x.iter_mut().zip(obs).enumerate() {
-                        let j = i % d;
-                        let std = (p[var + j] + OBS_NORM_EPSILON as f32).sqrt();
-                        *x = ((o - p[mean + j]) / std)
-                            .clamp(-OBS_NORM_CLIP as f32, OBS_NORM_CLIP as f32);
-                    }
-                }
-            }
-        }
-
-        // Forward: three batched matmuls, both networks at once.
-        let wt = &self.weights_t;
-        let _ = self.weights[B1].baddbmm_out(&w.h1, &w.x2, &wt[W1]);
-        self.activate(&mut w.h1.shallow_clone());
-        let _ = self.weights[B2].baddbmm_out(&w.h2, &w.h1, &wt[W2]);
-        self.activate(&mut w.h2.shallow_clone());
-        let _ = self.weights[B3].baddbmm_out(&w.out, &w.h2, &wt[W3]);
-
-        // The loss and its gradient with respect to the head (logits or the Gaussian's mean),
-        // the log-std and the value, row by row.
-        let terms = self.loss_rows(w, mb, cfg, measure, b, a);
-
-        // Backward: five batched matmuls; activations and bias sums as loops.
-        let g = &self.grads;
-        let _ = w.dout_t.bmm_out(&g[W3], &w.h2);
-        let _ = w.dout.bmm_out(&w.dh2, &self.weights[W3]);
-        self.activation_backward(&w.dh2, &w.h2, &g[B2], b);
-        let _ = w.dh2_t.bmm_out(&g[W2], &w.h1);
-        let _ = w.dh2.bmm_out(&w.dh1, &self.weights[W2]);
-        self.activation_backward(&w.dh1, &w.h1, &g[B1], b);
-        let _ = w.dh1_t.bmm_out(&g[W1], &w.x2);
-        terms.map(|t| Tensor::from_slice(&t))
-    }
-
-    /// The loss's gradient with respect to `out` into `dout`, the head biases' gradient and
-    /// the Gaussian's `log_std` gradient (the closed form of [`crate::analytic`], per row;
-    /// for the Gaussian, `d log pi / d mean = z / s` and `d log pi / d log_std = z^2 - 1`
-    /// with `z = (x - mean) / s`, `s = exp(log_std)`, and the entropy
+    /// The actor's part of the loss on `mb`: its gradient with respect to the head (logits
+    /// or the Gaussian's mean) into `dout`, the head bias's gradient and the Gaussian's
+    /// `log_std` gradient, row by row (the closed form of [`crate::analytic`]; for the
+    /// Gaussian, `d log pi / d mean = z / s` and `d log pi / d log_std = z^2 - 1` with
+    /// `z = (x - mean) / s`, `s = exp(log_std)`, and the entropy
     /// `sum log_std + a (1/2 + ln(2 pi)/2)`, whose gradient is 1 per component and row);
-    /// the loss terms when `measure`.
-    fn loss_rows(
+    /// the sums of its terms when `measure`.
+    fn policy_rows(
         &self,
-        w: &Work,
+        w: &NetWork,
         mb: &Minibatch,
-        cfg: &PpoConfig,
+        loss: &LossScalars,
         measure: bool,
-        b: usize,
-        a: usize,
-    ) -> Option<[f32; Term::COUNT]> {
-        let per_sample = |r: Reduction| match r {
-            Reduction::Mean => 1.0 / b as f64,
-            Reduction::Sum => 1.0,
-        };
+    ) -> PolicySums {
+        let (b, a) = (w.b, self.heads);
         let (out, dout, gb3) = (
             floats(&w.out),
             floats_mut(&w.dout),
             floats_mut(&self.grads[B3]),
         );
-        let (blp, adv, ret, old) = (
-            column(&mb.behavior_log_probs),
-            column(&mb.advantages),
-            column(&mb.returns),
-            column(&mb.old_values),
-        );
-        let (blp, adv, ret, old) = (floats(&blp), floats(&adv), floats(&ret), floats(&old));
+        let (blp, adv) = (column(&mb.behavior_log_probs), column(&mb.advantages));
+        let (blp, adv) = (floats(&blp), floats(&adv));
         let actions = column(&mb.actions);
         // Categorical actions are int64 indices `[b]`, Gaussian ones f32 `[b, a]`.
         let (indices, continuous): (&[i64], &[f32]) = if self.gaussian {
@@ -408,35 +513,12 @@ impl FusedStep {
             *inv = (-ls).exp();
             gaussian_entropy += ls + (0.5 + HALF_LN_2PI) as f32;
         }
-        let eps = cfg.epsilon as f32;
-        let policy_scale = per_sample(cfg.policy_loss_reduction);
-        let minus_scale = policy_scale as f32;
-        let entropy_on = cfg.entropy_coefficient > 0.0;
-        let entropy_scale = (cfg.entropy_coefficient * policy_scale) as f32;
-        let slope = match cfg.value_loss {
-            ValueLossKind::Mse => 2.0,
-            ValueLossKind::SmoothL1 => 1.0,
-        };
-        let value_scale =
-            (slope * per_sample(cfg.value_loss_reduction) * cfg.value_coefficient) as f32;
-        let per_value = |v: f32, r: f32| -> f32 {
-            let e = v - r;
-            match cfg.value_loss {
-                ValueLossKind::Mse => e * e,
-                ValueLossKind::SmoothL1 => {
-                    if e.abs() < 1.0 {
-                        0.5 * e * e
-                    } else {
-                        e.abs() - 0.5
-                    }
-                }
-            }
-        };
-        // Sums of the terms, when measuring: surrogate, entropy, value loss, KL, clipped.
-        let mut sums = [0f64; 5];
+        let (eps, minus_scale) = (loss.epsilon, loss.policy_scale);
+        let (entropy_on, entropy_scale) = (loss.entropy_on, loss.entropy_scale);
+        let mut sums = [0f64; 4];
         // Per row: the categorical log-probabilities, or the Gaussian's z.
         let mut scratch = vec![0f32; a];
-        let (mut gb_actor, mut gb_value) = (vec![0f32; a], 0f32);
+        let mut gb_actor = vec![0f32; a];
         for row in 0..b {
             let head = &out[row * a..(row + 1) * a];
             let (new_log_prob, entropy) = if self.gaussian {
@@ -490,43 +572,14 @@ impl FusedStep {
                     gb_actor[j] += dl[j];
                 }
             }
-
-            let v = out[(b + row) * a];
-            let error = v - ret[row];
-            let mut dv = match cfg.value_loss {
-                ValueLossKind::Mse => error,
-                ValueLossKind::SmoothL1 => error.clamp(-1.0, 1.0),
-            };
-            let mut value_loss = 0f32;
-            if cfg.clip_value_loss || measure {
-                value_loss = per_value(v, ret[row]);
-            }
-            if cfg.clip_value_loss {
-                let delta = v - old[row];
-                let clipped_v = old[row] + delta.clamp(-eps, eps);
-                let per_clipped = per_value(clipped_v, ret[row]);
-                // The clipped side has zero gradient only where its clamp is active; where
-                // it is not, both sides are l(v) up to rounding, with the same gradient
-                // (a comparison of the two would be decided by rounding).
-                if delta.abs() > eps && value_loss < per_clipped {
-                    dv = 0.0;
-                }
-                value_loss = value_loss.max(per_clipped);
-            }
-            let dvalue = dv * value_scale;
-            dout[(b + row) * a] = dvalue;
-            gb_value += dvalue;
-
             if measure {
                 sums[0] += unclipped.min(clipped) as f64;
                 sums[1] += entropy as f64;
-                sums[2] += value_loss as f64;
-                sums[3] += (log_ratio.exp() - 1.0 - log_ratio) as f64;
-                sums[4] += ((ratio - 1.0).abs() > eps) as u8 as f64;
+                sums[2] += (log_ratio.exp() - 1.0 - log_ratio) as f64;
+                sums[3] += ((ratio - 1.0).abs() > eps) as u8 as f64;
             }
         }
-        gb3[..a].copy_from_slice(&gb_actor);
-        gb3[a] = gb_value;
+        gb3.copy_from_slice(&gb_actor);
         if self.gaussian {
             // The entropy bonus's gradient, 1 per component and row, scaled.
             let bonus = if entropy_on {
@@ -538,43 +591,99 @@ impl FusedStep {
                 *g = (sum - bonus) as f32;
             }
         }
-        measure.then(|| {
-            let reduce = |sum: f64, r: Reduction| match r {
-                Reduction::Mean => sum / b as f64,
-                Reduction::Sum => sum,
-            };
-            let mut objective = reduce(sums[0], cfg.policy_loss_reduction);
-            if entropy_on {
-                objective += reduce(sums[1], cfg.policy_loss_reduction) * cfg.entropy_coefficient;
-            }
-            let n = b as f64;
-            let mut t = [0f32; Term::COUNT];
-            t[Term::PolicyLoss as usize] = -objective as f32;
-            t[Term::ValueLoss as usize] = reduce(sums[2], cfg.value_loss_reduction) as f32;
-            t[Term::Entropy as usize] = (sums[1] / n) as f32;
-            t[Term::ApproxKl as usize] = (sums[3] / n) as f32;
-            t[Term::ClipFraction as usize] = (sums[4] / n) as f32;
-            t
-        })
+        sums
     }
 
-    /// Global gradient-norm clipping to `max_norm` (none when 0) and one Adam step at `lr`
-    /// on the policy's flat buffer and this step's copy of it, as
-    /// [`crate::optim::clip_grad_norm`] then [`FlatAdam::step`]. Returns the norm before
-    /// clipping; a norm that is not finite takes no step (the caller skips it).
-    pub fn clip_and_adam(
-        &mut self,
-        adam: &mut FlatAdam,
-        flat: &Tensor,
-        max_norm: f64,
-        lr: f64,
+    /// The critic's part of the loss: its gradient with respect to the value into `dout`
+    /// and the head bias's gradient, row by row, from the returns and the values of the
+    /// rollout (`old`, for the clipped value loss); the sum of the value loss when
+    /// `measure`.
+    fn value_rows(
+        &self,
+        w: &NetWork,
+        ret: &[f32],
+        old: &[f32],
+        loss: &LossScalars,
+        measure: bool,
     ) -> f64 {
-        let grads: Vec<&[f32]> = self.grads.iter().map(floats).collect();
+        let (values, dout) = (floats(&w.out), floats_mut(&w.dout));
+        let eps = loss.epsilon;
+        let mut gb_value = 0f32;
+        let mut sum = 0f64;
+        for row in 0..w.b {
+            let v = values[row];
+            let error = v - ret[row];
+            let mut dv = match loss.value_loss {
+                ValueLossKind::Mse => error,
+                ValueLossKind::SmoothL1 => error.clamp(-1.0, 1.0),
+            };
+            let mut value_loss = 0f32;
+            if loss.clip_value_loss || measure {
+                value_loss = loss.per_value(v, ret[row]);
+            }
+            if loss.clip_value_loss {
+                let delta = v - old[row];
+                let clipped_v = old[row] + delta.clamp(-eps, eps);
+                let per_clipped = loss.per_value(clipped_v, ret[row]);
+                // The clipped side has zero gradient only where its clamp is active; where
+                // it is not, both sides are l(v) up to rounding, with the same gradient
+                // (a comparison of the two would be decided by rounding).
+                if delta.abs() > eps && value_loss < per_clipped {
+                    dv = 0.0;
+                }
+                value_loss = value_loss.max(per_clipped);
+            }
+            let dvalue = dv * loss.value_scale;
+            dout[row] = dvalue;
+            gb_value += dvalue;
+            if measure {
+                sum += value_loss as f64;
+            }
+        }
+        floats_mut(&self.grads[B3])[0] = gb_value;
+        sum
+    }
+
+    /// The actor's half of the gradient on `mb` (its observations loaded in the shared
+    /// work buffer of size `b`): forward, the policy's rows, backward; the terms' sums.
+    fn policy_half(
+        &self,
+        mb: &Minibatch,
+        loss: &LossScalars,
+        measure: bool,
+        b: usize,
+    ) -> PolicySums {
+        let w = self.work(b);
+        self.forward(w);
+        let sums = self.policy_rows(w, mb, loss, measure);
+        self.backward(w);
+        sums
+    }
+
+    /// The critic's half, from the minibatch's returns and rollout values: the value
+    /// loss's sum.
+    fn value_half(
+        &self,
+        b: usize,
+        ret: &[f32],
+        old: &[f32],
+        loss: &LossScalars,
+        measure: bool,
+    ) -> f64 {
+        let w = self.work(b);
+        self.forward(w);
+        let sum = self.value_rows(w, ret, old, loss, measure);
+        self.backward(w);
+        sum
+    }
+
+    /// The squared norm of this network's gradient.
+    fn squared_norm(&self) -> f64 {
         // Eight partial sums, so that the loop vectorises (one running sum cannot: each add
         // waits for the last).
         let mut lanes = [0f64; 8];
         for s in &self.segments {
-            let g = &grads[s.tensor][s.fused..s.fused + s.len];
+            let g = floats(&self.grads[s.tensor]);
             let mut chunks = g.chunks_exact(8);
             for c in &mut chunks {
                 for (l, &x) in lanes.iter_mut().zip(c) {
@@ -585,40 +694,25 @@ impl FusedStep {
                 *l += (x as f64) * (x as f64);
             }
         }
-        let norm = lanes.iter().sum::<f64>().sqrt();
-        if !norm.is_finite() {
-            return norm;
-        }
-        let coef = max_norm / (norm + 1e-6);
-        let scale = if max_norm > 0.0 && coef < 1.0 {
-            coef as f32
-        } else {
-            1.0
-        };
-        adam.step += 1;
-        let t = adam.step as i32;
-        let bias1 = 1.0 - adam.beta1.powi(t);
-        let bias2 = 1.0 - adam.beta2.powi(t);
-        let (w1, b2, c2) = (
-            (1.0 - adam.beta1) as f32,
-            adam.beta2 as f32,
-            (1.0 - adam.beta2) as f32,
-        );
-        let (sqrt_bias2, eps, step) = (
-            bias2.sqrt() as f32,
-            adam.epsilon as f32,
-            (-lr / bias1) as f32,
-        );
-        let (m, v, p) = (
-            floats_mut(&adam.exp_avg),
-            floats_mut(&adam.exp_avg_sq),
-            floats_mut(flat),
-        );
-        for s in &self.segments {
-            let g = &grads[s.tensor][s.fused..s.fused + s.len];
-            let fused = &mut floats_mut(&self.weights[s.tensor])[s.fused..s.fused + s.len];
-            let range = s.flat..s.flat + s.len;
-            let (m, v, p) = (&mut m[range.clone()], &mut v[range.clone()], &mut p[range]);
+        lanes.iter().sum()
+    }
+
+    /// `s` on this network's parameters: the flat buffer's, this copy's, and their moments.
+    fn adam(&self, s: &AdamStep) {
+        let (scale, w1, b2, c2) = (s.scale, s.w1, s.b2, s.c2);
+        let (sqrt_bias2, eps, step) = (s.sqrt_bias2, s.eps, s.step);
+        for seg in &self.segments {
+            let g = floats(&self.grads[seg.tensor]);
+            let fused = floats_mut(&self.weights[seg.tensor]);
+            // SAFETY: the buffers outlive the step (`Lent`), and a network's segments are its
+            // own parameters: no other thread touches these ranges meanwhile.
+            let (m, v, p) = unsafe {
+                (
+                    s.exp_avg.range(seg.flat, seg.len),
+                    s.exp_avg_sq.range(seg.flat, seg.len),
+                    s.flat.range(seg.flat, seg.len),
+                )
+            };
             // Zipped slices: no bounds checks, so the loop vectorises.
             let all = g.iter().zip(m.iter_mut()).zip(v.iter_mut());
             for (((&g, m), v), (p, fused)) in all.zip(p.iter_mut().zip(fused.iter_mut())) {
@@ -630,18 +724,406 @@ impl FusedStep {
                 *fused = *p;
             }
         }
+    }
+}
+
+/// What the critic's thread is asked to do for one step: the minibatch size (the
+/// observations are in the shared work buffer), the columns it reads, the loss's scalars.
+struct CriticJob {
+    b: usize,
+    returns: Lent,
+    old_values: Lent,
+    loss: LossScalars,
+    measure: bool,
+}
+
+/// The critic's half of a step, done: its squared gradient norm and (when measured) the
+/// sum of the value loss.
+struct CriticDone {
+    squared_norm: f64,
+    value_loss_sum: f64,
+}
+
+/// The thread that runs the critic's half of a step: for each job it is told of, it takes
+/// the job from the slot (unless the actor's thread took it back first), sends back its
+/// squared norm, waits for the step's Adam coefficients (none when the norm was not
+/// finite), and takes that Adam step on the critic while the actor's thread goes on.
+///
+/// The actor's thread takes a job back when this thread has not started it by the time the
+/// actor's half is done: on a machine whose second core is busy (or held back by the
+/// hypervisor) a step then costs what it costs on one thread, instead of waiting for a
+/// thread that is not running.
+struct CriticThread {
+    /// The job of the step in progress, until one of the two threads takes it.
+    slot: Arc<Mutex<Option<CriticJob>>>,
+    /// One message per job posted; `None` once closed (which ends the thread's loop).
+    posted: Option<Sender<()>>,
+    done: Receiver<CriticDone>,
+    adam: Sender<Option<AdamStep>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+    /// Tests hold the thread off jobs, as a thread that is not running would be.
+    #[cfg(test)]
+    held: Arc<std::sync::atomic::AtomicBool>,
+}
+
+/// How long a waiting half spins before it sleeps: the other half of a step is usually a
+/// few microseconds away, and a thread that sleeps takes tens of microseconds to wake;
+/// between updates (milliseconds) the critic's thread sleeps.
+const SPIN: Duration = Duration::from_micros(200);
+
+/// The next message on `rx`, spinning for up to [`SPIN`] before blocking; `None` when the
+/// sender is gone.
+fn wait_for<T>(rx: &Receiver<T>) -> Option<T> {
+    let start = Instant::now();
+    loop {
+        for _ in 0..64 {
+            match rx.try_recv() {
+                Ok(v) => return Some(v),
+                Err(TryRecvError::Disconnected) => return None,
+                Err(TryRecvError::Empty) => std::hint::spin_loop(),
+            }
+        }
+        if start.elapsed() > SPIN {
+            return rx.recv().ok();
+        }
+    }
+}
+
+/// The job in `slot`, taken (`None` when the other thread took it).
+fn take_job(slot: &Mutex<Option<CriticJob>>) -> Option<CriticJob> {
+    slot.lock().unwrap_or_else(|p| p.into_inner()).take()
+}
+
+impl CriticThread {
+    fn start(critic: Arc<Mutex<Net>>) -> Self {
+        let slot = Arc::new(Mutex::new(None));
+        let (posted, posted_rx) = unbounded::<()>();
+        let (done_tx, done) = bounded::<CriticDone>(1);
+        let (adam, adam_rx) = bounded::<Option<AdamStep>>(1);
+        let job_slot = slot.clone();
+        #[cfg(test)]
+        let held = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        #[cfg(test)]
+        let held_here = held.clone();
+        let handle = std::thread::Builder::new()
+            .name("critic-update".into())
+            .spawn(move || {
+                let _guard = tch::no_grad_guard();
+                while wait_for(&posted_rx).is_some() {
+                    #[cfg(test)]
+                    if held_here.load(std::sync::atomic::Ordering::SeqCst) {
+                        continue;
+                    }
+                    let Some(job) = take_job(&job_slot) else {
+                        continue; // taken back by the actor's thread
+                    };
+                    // Held until the critic's Adam is done: whoever locks it next (the next
+                    // step, `settle`) sees the step finished.
+                    let net = lock(&critic);
+                    // SAFETY: the actor's thread waits for `CriticDone` before the
+                    // minibatch's columns can go.
+                    let (ret, old) =
+                        unsafe { (job.returns.range(0, job.b), job.old_values.range(0, job.b)) };
+                    let value_loss_sum = net.value_half(job.b, ret, old, &job.loss, job.measure);
+                    let sent = done_tx.send(CriticDone {
+                        squared_norm: net.squared_norm(),
+                        value_loss_sum,
+                    });
+                    let Some(step) = sent.ok().and_then(|_| wait_for(&adam_rx)) else {
+                        return;
+                    };
+                    if let Some(step) = step {
+                        net.adam(&step);
+                    }
+                }
+            })
+            .expect("starting the critic's update thread");
+        Self {
+            slot,
+            posted: Some(posted),
+            done,
+            adam,
+            handle: Some(handle),
+            #[cfg(test)]
+            held,
+        }
+    }
+}
+
+impl Drop for CriticThread {
+    fn drop(&mut self) {
+        drop(self.posted.take());
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// The critic, locked (a thread that panicked holding it leaves it to no one).
+fn lock(critic: &Mutex<Net>) -> MutexGuard<'_, Net> {
+    critic
+        .lock()
+        .expect("the critic's update thread panicked during a step")
+}
+
+/// The fused gradient step of one policy (see the module comment).
+pub struct FusedStep {
+    obs_dim: usize,
+    /// Flat-buffer offsets of `obs_rms.mean` and `.var`, when the policy normalises.
+    obs_rms: Option<(usize, usize)>,
+    /// `[b, obs_dim]` the (normalised) observations, one per minibatch size met.
+    inputs: Vec<Tensor>,
+    actor: Net,
+    /// Behind a lock: the critic's thread holds it for the critic's half of a step.
+    critic: Arc<Mutex<Net>>,
+    critic_thread: Option<CriticThread>,
+    /// Steps whose critic half this thread took back from the critic's thread.
+    taken_back: u64,
+}
+
+impl FusedStep {
+    /// Whether this step covers `policy`: a categorical or diagonal Gaussian policy with a
+    /// separate actor and critic, no dropout, on the CPU (everything else keeps
+    /// [`crate::analytic`] or autograd).
+    pub fn supports(policy: &Policy) -> bool {
+        let arch = policy.arch();
+        arch.dropout == 0.0 && !arch.shared_backbone && policy.device() == Device::Cpu
+    }
+
+    /// The step for `policy` (one that [`FusedStep::supports`]), its weights copied in, on
+    /// the calling thread alone.
+    pub fn new(policy: &Policy) -> Self {
+        let arch = policy.arch();
+        let obs_rms = arch
+            .layer_indices()
+            .obs_rms
+            .map(|i| (policy.layout()[i].offset, policy.layout()[i + 1].offset));
+        let mut step = Self {
+            obs_dim: arch.obs_dim,
+            obs_rms,
+            inputs: Vec::new(),
+            actor: Net::new(policy, false),
+            critic: Arc::new(Mutex::new(Net::new(policy, true))),
+            critic_thread: None,
+            taken_back: 0,
+        };
+        step.load_weights(policy.flat());
+        step
+    }
+
+    /// The same step with the critic's half of every [`FusedStep::step`] on a thread of its
+    /// own: the same numbers, bit for bit.
+    pub fn with_critic_thread(mut self) -> Self {
+        if self.critic_thread.is_none() {
+            self.critic_thread = Some(CriticThread::start(self.critic.clone()));
+        }
+        self
+    }
+
+    /// The same step without the critic's thread (stopped when it had one).
+    pub fn on_one_thread(mut self) -> Self {
+        self.critic_thread = None;
+        self
+    }
+
+    /// Threads a step runs on: 1, or 2 with the critic's thread.
+    pub fn threads(&self) -> usize {
+        1 + self.critic_thread.is_some() as usize
+    }
+
+    /// Steps so far whose critic half ran on the calling thread after all, the critic's
+    /// thread not having started it by the end of the actor's half.
+    pub fn steps_taken_back(&self) -> u64 {
+        self.taken_back
+    }
+
+    /// Waits until the critic's thread has finished its last step (its Adam runs on after
+    /// [`FusedStep::step`] returns): before anything reads the parameters or the moments.
+    pub fn settle(&self) {
+        drop(lock(&self.critic));
+    }
+
+    /// Copies the parameters from the policy's flat buffer (after anything but this
+    /// module's Adam changed them: a load, a resume).
+    pub fn load_weights(&mut self, flat: &Tensor) {
+        let src = floats(flat);
+        self.actor.load_weights(src);
+        lock(&self.critic).load_weights(src);
+    }
+
+    /// Writes `mb`'s observations (normalised as `Policy::normalized_obs`) into the shared
+    /// work buffer of its size, made with both networks' buffers on first use; the size.
+    fn load_input(&mut self, mb: &Minibatch, flat: &Tensor) -> usize {
+        let b = mb.obs.size()[0] as usize;
+        let k = match self.inputs.iter().position(|x| x.size()[0] as usize == b) {
+            Some(k) => k,
+            None => {
+                let x = Tensor::zeros([b as i64, self.obs_dim as i64], (Kind::Float, Device::Cpu));
+                self.actor.work_for(&x);
+                lock(&self.critic).work_for(&x);
+                self.inputs.push(x);
+                self.inputs.len() - 1
+            }
+        };
+        let d = self.obs_dim;
+        let (x, obs) = (floats_mut(&self.inputs[k]), column(&mb.obs));
+        let obs = floats(&obs);
+        match self.obs_rms {
+            None => x.copy_from_slice(&obs[..b * d]),
+            Some((mean, var)) => {
+                let p = floats(flat);
+                for (i, (x, o)) in x.iter_mut().zip(obs).enumerate() {
+                    let j = i % d;
+                    let std = (p[var + j] + OBS_NORM_EPSILON as f32).sqrt();
+                    *x = ((o - p[mean + j]) / std)
+                        .clamp(-OBS_NORM_CLIP as f32, OBS_NORM_CLIP as f32);
+                }
+            }
+        }
+        b
+    }
+
+    /// The gradient of the PPO loss on `mb` into both networks' gradient buffers, on this
+    /// thread (the policy's parameters are read from this step's copy, its observation
+    /// statistics from `flat`); with `measure`, the loss terms `[Term::COUNT]` as
+    /// [`crate::analytic::loss_terms`].
+    pub fn loss_and_grad(
+        &mut self,
+        mb: &Minibatch,
+        cfg: &PpoConfig,
+        measure: bool,
+        flat: &Tensor,
+    ) -> Option<Tensor> {
+        let _guard = tch::no_grad_guard();
+        let b = self.load_input(mb, flat);
+        let loss = LossScalars::new(cfg, b);
+        let policy = self.actor.policy_half(mb, &loss, measure, b);
+        let (ret, old) = (column(&mb.returns), column(&mb.old_values));
+        let critic = lock(&self.critic);
+        let value = critic.value_half(b, floats(&ret), floats(&old), &loss, measure);
+        measure.then(|| loss_terms(cfg, policy, value, b))
+    }
+
+    /// Global gradient-norm clipping to `max_norm` (none when 0) and one Adam step at `lr`
+    /// on the policy's flat buffer and this step's copy of it, as
+    /// [`crate::optim::clip_grad_norm`] then [`FlatAdam::step`], on the gradients of the
+    /// last [`FusedStep::loss_and_grad`], on this thread. Returns the norm before clipping;
+    /// a norm that is not finite takes no step (the caller skips it).
+    pub fn clip_and_adam(
+        &mut self,
+        adam: &mut FlatAdam,
+        flat: &Tensor,
+        max_norm: f64,
+        lr: f64,
+    ) -> f64 {
+        let critic = lock(&self.critic);
+        let norm = (self.actor.squared_norm() + critic.squared_norm()).sqrt();
+        if norm.is_finite() {
+            let step = AdamStep::next(adam, flat, norm, max_norm, lr);
+            self.actor.adam(&step);
+            critic.adam(&step);
+        }
         norm
     }
 
-    /// The gradient of the last [`FusedStep::loss_and_grad`] as a flat `[P]` tensor in
-    /// layout order (zero where the policy has untrained entries): for tests and checks.
+    /// One whole gradient step on `mb`: [`FusedStep::loss_and_grad`] then
+    /// [`FusedStep::clip_and_adam`], with the critic's half on its thread where the step
+    /// has one (its Adam may still run when this returns: [`FusedStep::settle`]). Returns
+    /// the norm before clipping and the loss terms when `measure`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        mb: &Minibatch,
+        cfg: &PpoConfig,
+        measure: bool,
+        adam: &mut FlatAdam,
+        flat: &Tensor,
+        max_norm: f64,
+        lr: f64,
+    ) -> (f64, Option<Tensor>) {
+        if self.critic_thread.is_none() {
+            let terms = self.loss_and_grad(mb, cfg, measure, flat);
+            return (self.clip_and_adam(adam, flat, max_norm, lr), terms);
+        }
+        let _guard = tch::no_grad_guard();
+        let b = self.load_input(mb, flat);
+        let loss = LossScalars::new(cfg, b);
+        // Kept alive until the critic's half has read them (its `CriticDone`).
+        let (ret, old) = (column(&mb.returns), column(&mb.old_values));
+        let thread = self.critic_thread.as_ref().expect("checked above");
+        let gone = "the critic's update thread stopped";
+        *thread.slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(CriticJob {
+            b,
+            returns: Lent::of(&ret),
+            old_values: Lent::of(&old),
+            loss,
+            measure,
+        });
+        thread.posted.as_ref().expect(gone).send(()).expect(gone);
+        let policy = self.actor.policy_half(mb, &loss, measure, b);
+        let actor_squared = self.actor.squared_norm();
+        // The critic's half: done by its thread, or here when that has not started it.
+        let (critic, here) = match take_job(&thread.slot) {
+            Some(job) => {
+                self.taken_back += 1;
+                let net = lock(&self.critic);
+                let (ret, old) = (floats(&ret), floats(&old));
+                let value_loss_sum = net.value_half(b, ret, old, &job.loss, measure);
+                let done = CriticDone {
+                    squared_norm: net.squared_norm(),
+                    value_loss_sum,
+                };
+                (done, Some(net))
+            }
+            None => (wait_for(&thread.done).expect(gone), None),
+        };
+        drop((ret, old));
+        let norm = (actor_squared + critic.squared_norm).sqrt();
+        let step = norm
+            .is_finite()
+            .then(|| AdamStep::next(adam, flat, norm, max_norm, lr));
+        match &here {
+            Some(net) => {
+                if let Some(step) = &step {
+                    net.adam(step);
+                }
+            }
+            None => thread.adam.send(step).expect(gone),
+        }
+        if let Some(step) = &step {
+            self.actor.adam(step);
+        }
+        let terms = measure.then(|| loss_terms(cfg, policy, critic.value_loss_sum, b));
+        (norm, terms)
+    }
+
+    /// The gradient of the last step as a flat `[P]` tensor in layout order (zero where
+    /// the policy has untrained entries): for tests and checks.
     pub fn flat_grad(&self, num_params: usize) -> Tensor {
         let mut out = vec![0f32; num_params];
-        for s in &self.segments {
-            out[s.flat..s.flat + s.len]
-                .copy_from_slice(&floats(&self.grads[s.tensor])[s.fused..s.fused + s.len]);
-        }
+        self.actor.write_grad(&mut out);
+        lock(&self.critic).write_grad(&mut out);
         Tensor::from_slice(&out)
+    }
+
+    /// Holds the critic's thread off jobs (or lets it take them again): every step's critic
+    /// half is then taken back (for tests).
+    #[cfg(test)]
+    fn hold_critic_thread(&self, held: bool) {
+        let thread = self.critic_thread.as_ref().expect("a critic thread");
+        thread.held.store(held, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    /// Both networks' copies of the parameters, actor first (for tests).
+    #[cfg(test)]
+    fn weight_copies(&self) -> Vec<Tensor> {
+        let critic = lock(&self.critic);
+        self.actor
+            .weights
+            .iter()
+            .chain(&critic.weights)
+            .map(|t| t.copy())
+            .collect()
     }
 }
 
@@ -686,6 +1168,21 @@ mod tests {
         }
     }
 
+    /// A batch of `samples` as [`minibatch`] makes them.
+    fn batch(policy: &Policy, samples: i64, seed: i64) -> crate::batch::Batch {
+        let mb = minibatch(policy, samples, seed);
+        crate::batch::Batch {
+            obs: mb.obs,
+            actions: mb.actions,
+            behavior_log_probs: mb.behavior_log_probs,
+            advantages: mb.advantages,
+            returns: mb.returns,
+            values: mb.old_values,
+            explained_variance: 0.0,
+            len: samples as usize,
+        }
+    }
+
     /// A fresh policy for `cfg` on `dist`; a Gaussian one gets a log-std of different
     /// components (not the constant initial value), so that its gradient differs by
     /// component.
@@ -712,6 +1209,7 @@ mod tests {
     /// own scale.
     #[test]
     fn gradient_matches_autograd_for_every_option() {
+        let _rng = crate::test_rng::exclusive();
         let mut cases = 0;
         for dist in [CATEGORICAL, GAUSSIAN] {
             for normalize in [false, true] {
@@ -792,6 +1290,7 @@ mod tests {
     /// fused copy of the weights agree to float rounding.
     #[test]
     fn clip_and_adam_match_the_tensor_versions() {
+        let _rng = crate::test_rng::exclusive();
         for dist in [CATEGORICAL, GAUSSIAN] {
             for max_norm in [0.05, 100.0, 0.0] {
                 let cfg = PpoConfig::fast();
@@ -837,7 +1336,7 @@ mod tests {
                 }
                 let mut reloaded = FusedStep::new(&policy);
                 reloaded.load_weights(policy.flat());
-                for (a, b) in fused.weights.iter().zip(&reloaded.weights) {
+                for (a, b) in fused.weight_copies().iter().zip(&reloaded.weight_copies()) {
                     assert!(
                         a.equal(b),
                         "{dist}: the fused copy drifted from the flat buffer"
@@ -853,7 +1352,7 @@ mod tests {
     /// an update after `load_flat` starts from the loaded weights.
     #[test]
     fn update_matches_the_unfused_update() {
-        use crate::batch::Batch;
+        let _rng = crate::test_rng::exclusive();
         for dist in [CATEGORICAL, GAUSSIAN] {
             for (samples, shuffle) in [(256, true), (250, false)] {
                 let mut cfg = PpoConfig::fast();
@@ -863,17 +1362,7 @@ mod tests {
                 let policy = policy(&cfg, dist, 3);
                 let mut twin = Policy::new(policy.arch(), Device::Cpu).unwrap();
                 twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
-                let mb = minibatch(&policy, samples, 9);
-                let batch = Batch {
-                    obs: mb.obs,
-                    actions: mb.actions,
-                    behavior_log_probs: mb.behavior_log_probs,
-                    advantages: mb.advantages,
-                    returns: mb.returns,
-                    values: mb.old_values,
-                    explained_variance: 0.0,
-                    len: samples as usize,
-                };
+                let batch = batch(&policy, samples, 9);
                 let mut fused = PpoUpdater::new(policy, &cfg);
                 let mut plain = PpoUpdater::new(twin, &cfg).without_fusion();
                 assert!(fused.uses_fused_step() && !plain.uses_fused_step());
@@ -919,6 +1408,77 @@ mod tests {
                         "{dist} {samples}: the log-stds drifted apart"
                     );
                 }
+            }
+        }
+    }
+
+    /// Gradient steps of one update of 250 samples at `cfg`'s epochs and minibatch 64 (no
+    /// early stop).
+    fn steps_per_update(cfg: &PpoConfig) -> u64 {
+        cfg.ppo_steps as u64 * 4
+    }
+
+    /// Whole updates with the critic's half of every step on a thread of its own, taken
+    /// back by the actor's thread, and on the caller's alone: the same metrics, parameters
+    /// and moments, bit for bit, for both distributions, with the loss terms measured every
+    /// epoch or only in the last, and minibatches of two sizes (250 = 3 x 64 + 58).
+    #[test]
+    fn updates_on_two_threads_are_the_updates_on_one_bit_for_bit() {
+        let _rng = crate::test_rng::exclusive();
+        for dist in [CATEGORICAL, GAUSSIAN] {
+            for target_kl in [0.0, 10.0] {
+                let mut cfg = PpoConfig::fast();
+                cfg.batch_size = 64;
+                cfg.entropy_coefficient = 0.01;
+                cfg.target_kl = target_kl;
+                let policy = policy(&cfg, dist, 5);
+                let mut twin = Policy::new(policy.arch(), Device::Cpu).unwrap();
+                twin.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
+                let batch = batch(&policy, 250, 11);
+                let mut held = Policy::new(policy.arch(), Device::Cpu).unwrap();
+                held.load_flat(&policy.to_flat_vec().unwrap()).unwrap();
+                let mut one = PpoUpdater::new(policy, &cfg).with_update_threads(1);
+                let mut two = PpoUpdater::new(twin, &cfg).with_update_threads(2);
+                // Its critic thread held off every job of the first two updates: the
+                // actor's thread takes each back, and then some of the third's or none.
+                let mut back = PpoUpdater::new(held, &cfg).with_update_threads(2);
+                assert_eq!((one.update_threads(), two.update_threads()), (1, 2));
+                let start = one.policy.to_flat_vec().unwrap();
+                for round in 0..3 {
+                    let held = back.fused_step().expect("the fused step");
+                    held.hold_critic_thread(round < 2);
+                    let a = one.update(&batch, &cfg, 1e-3);
+                    let b = two.update(&batch, &cfg, 1e-3);
+                    let c = back.update(&batch, &cfg, 1e-3);
+                    assert_eq!(format!("{a:?}"), format!("{b:?}"), "{dist} round {round}");
+                    assert_eq!(format!("{a:?}"), format!("{c:?}"), "{dist} round {round}");
+                }
+                let taken_back = back.fused_step().unwrap().steps_taken_back();
+                assert!(taken_back >= 2 * steps_per_update(&cfg), "{taken_back}");
+                let what = format!("{dist} target_kl {target_kl}");
+                let moved = max_abs(&(one.policy.flat() - Tensor::from_slice(&start)));
+                assert!(moved > 1e-3, "{what}: the updates moved nothing");
+                assert!(
+                    one.policy.flat().equal(two.policy.flat()),
+                    "{what}: parameters"
+                );
+                assert!(
+                    one.adam.exp_avg.equal(&two.adam.exp_avg),
+                    "{what}: first moments"
+                );
+                assert!(
+                    one.adam.exp_avg_sq.equal(&two.adam.exp_avg_sq),
+                    "{what}: second"
+                );
+                assert_eq!(one.adam.step, two.adam.step);
+                assert!(
+                    one.policy.flat().equal(back.policy.flat()),
+                    "{what}: taken back"
+                );
+                assert!(
+                    one.adam.exp_avg_sq.equal(&back.adam.exp_avg_sq),
+                    "{what}: taken back"
+                );
             }
         }
     }

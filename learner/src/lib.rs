@@ -18,9 +18,9 @@
 //!   return (where the configuration asks for it).
 //! - [`analytic`]: the PPO loss's gradient in closed form (no autograd), the fast path of
 //!   every categorical network without dropout.
-//! - [`fused`]: the closed form with actor and critic side by side in batched matmuls, the
-//!   loss and Adam as loops: the CPU fast path of separate networks, categorical or
-//!   Gaussian.
+//! - [`fused`]: the closed form one network at a time in bare matmuls, the loss and Adam as
+//!   loops, the critic's half on a second thread where asked: the CPU fast path of separate
+//!   networks, categorical or Gaussian.
 //! - [`update`]: [`update::PpoUpdater`], the epochs over minibatches of one update, with
 //!   the autograd gradient as the specification.
 //! - [`evaluate`]: greedy evaluation over fresh episodes (on one thread or split over
@@ -63,6 +63,8 @@ pub mod reward_scale;
 pub mod run_log;
 pub mod service;
 pub mod summary;
+#[cfg(test)]
+mod test_rng;
 pub mod training;
 pub mod update;
 

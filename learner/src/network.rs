@@ -404,6 +404,7 @@ mod tests {
 
     #[test]
     fn pack_unpack_round_trip_is_exact() {
+        let _rng = crate::test_rng::exclusive();
         tch::manual_seed(1);
         let a = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let v = a.to_flat_vec().unwrap();
@@ -421,6 +422,7 @@ mod tests {
 
     #[test]
     fn flat_buffer_is_in_documented_order() {
+        let _rng = crate::test_rng::exclusive();
         tch::manual_seed(2);
         let p = Policy::new(&arch(true, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let flat = p.to_flat_vec().unwrap();
@@ -442,6 +444,7 @@ mod tests {
 
     #[test]
     fn load_rejects_wrong_length_and_nan() {
+        let _rng = crate::test_rng::exclusive();
         let mut p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let n = p.num_params();
         assert!(matches!(
@@ -458,6 +461,7 @@ mod tests {
 
     #[test]
     fn torch_default_init_is_within_bounds() {
+        let _rng = crate::test_rng::exclusive();
         tch::manual_seed(3);
         let p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let flat = p.to_flat_vec().unwrap();
@@ -478,6 +482,7 @@ mod tests {
 
     #[test]
     fn orthogonal_init_rows_are_orthonormal_times_gain() {
+        let _rng = crate::test_rng::exclusive();
         tch::manual_seed(4);
         let p = Policy::new(&arch(false, InitScheme::Orthogonal), Device::Cpu).unwrap();
         // actor.layer2.weight is 8x8 with gain sqrt(2): W W^T = 2 I.
@@ -494,6 +499,7 @@ mod tests {
 
     #[test]
     fn in_place_update_of_flat_changes_the_network() {
+        let _rng = crate::test_rng::exclusive();
         let p = Policy::new(&arch(false, InitScheme::TorchDefault), Device::Cpu).unwrap();
         let obs = Tensor::zeros([1, 4], (Kind::Float, Device::Cpu));
         tch::no_grad(|| {
@@ -509,6 +515,7 @@ mod tests {
     /// own (16, 32, 64) and without one (24 takes the general loop).
     #[test]
     fn matches_the_libtorch_network() {
+        let _rng = crate::test_rng::exclusive();
         use proxima_policy::ActionDistribution::{Categorical, DiagGaussian};
         for hidden in [16, 24, 32, 64] {
             for (shared, act, action, normalize) in [
@@ -594,6 +601,7 @@ mod tests {
     /// feature gives mean 2 and variance 1 (up to the prior's tiny weight), count 2.0001.
     #[test]
     fn observation_statistics_by_hand() {
+        let _rng = crate::test_rng::exclusive();
         let arch = PolicyArch {
             obs_dim: 1,
             action: proxima_policy::ActionDistribution::Categorical { num_actions: 2 },

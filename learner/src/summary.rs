@@ -71,6 +71,13 @@ pub struct Timings {
     /// handing it the next one (asynchronous runs).
     #[serde(default)]
     pub judgement_wait_seconds: f64,
+    /// Threads of each gradient step (2: the critic's half on a thread of its own).
+    #[serde(default)]
+    pub update_threads: usize,
+    /// Gradient steps whose critic half the main thread took back, the critic's thread not
+    /// having started it by the end of the actor's half (a second core busy elsewhere).
+    #[serde(default)]
+    pub critic_halves_taken_back: u64,
     /// CPU seconds of the main thread, and of every thread of the process, from the run
     /// log's start (the learner's clock) to the end.
     pub main_thread_cpu_seconds: f64,

@@ -13,6 +13,7 @@ use proxima_policy::ActionDistribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use tch::{Kind, Tensor};
 
 /// What one update measured: losses, entropy, KL and clip fraction averaged over the
@@ -55,6 +56,22 @@ enum Column {
     Advantages,
 }
 
+/// Threads a new [`PpoUpdater`]'s gradient steps run on (1 until
+/// [`set_default_update_threads`]): a setting of the process, as libtorch's thread count is.
+static DEFAULT_UPDATE_THREADS: AtomicUsize = AtomicUsize::new(1);
+
+/// Sets the threads of every [`PpoUpdater`] made from now on: 2 puts the critic's half of
+/// each fused gradient step on a thread of its own (the same numbers, bit for bit); 1 keeps
+/// one.
+pub fn set_default_update_threads(threads: usize) {
+    DEFAULT_UPDATE_THREADS.store(threads.clamp(1, 2), Ordering::Relaxed);
+}
+
+/// See [`set_default_update_threads`].
+pub fn default_update_threads() -> usize {
+    DEFAULT_UPDATE_THREADS.load(Ordering::Relaxed)
+}
+
 /// The policy, its optimizer and the generator of minibatch order: everything an update changes.
 pub struct PpoUpdater {
     pub policy: Policy,
@@ -75,6 +92,10 @@ impl PpoUpdater {
         let adam = FlatAdam::new(policy.flat(), cfg.adam_epsilon);
         let rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_0f_u64.rotate_left(17));
         let fused = FusedStep::supports(&policy).then(|| FusedStep::new(&policy));
+        let fused = match default_update_threads() {
+            1 => fused,
+            _ => fused.map(FusedStep::with_critic_thread),
+        };
         let analytic = (fused.is_none() && AnalyticGrad::supports(&policy))
             .then(|| AnalyticGrad::new(&policy));
         Self {
@@ -111,6 +132,27 @@ impl PpoUpdater {
         self.analytic.is_some() || self.fused.is_some()
     }
 
+    /// The same updater with the critic's half of every fused step on a second thread
+    /// (`threads` 2; 1 keeps one): the same numbers, bit for bit, in less time where a core
+    /// is free. Without the fused step it changes nothing.
+    pub fn with_update_threads(mut self, threads: usize) -> Self {
+        self.fused = self.fused.take().map(|f| match threads {
+            0 | 1 => f.on_one_thread(),
+            _ => f.with_critic_thread(),
+        });
+        self
+    }
+
+    /// Threads a gradient step runs on.
+    pub fn update_threads(&self) -> usize {
+        self.fused.as_ref().map_or(1, FusedStep::threads)
+    }
+
+    /// The fused step, where gradient steps are fused.
+    pub fn fused_step(&self) -> Option<&FusedStep> {
+        self.fused.as_ref()
+    }
+
     /// Whether gradient steps are the fused ones of [`crate::fused`].
     pub fn uses_fused_step(&self) -> bool {
         self.fused.is_some()
@@ -127,10 +169,16 @@ impl PpoUpdater {
         lr: f64,
     ) -> (f64, Option<Tensor>) {
         if let Some(fused) = &mut self.fused {
-            let terms = fused.loss_and_grad(minibatch, cfg, measure, self.policy.flat());
-            let norm =
-                fused.clip_and_adam(&mut self.adam, self.policy.flat(), cfg.max_grad_norm, lr);
-            return (norm, terms);
+            let flat = self.policy.flat();
+            return fused.step(
+                minibatch,
+                cfg,
+                measure,
+                &mut self.adam,
+                flat,
+                cfg.max_grad_norm,
+                lr,
+            );
         }
         let (grad, terms) = match &mut self.analytic {
             Some(analytic) => analytic.loss_and_grad(minibatch, cfg, measure),
@@ -260,6 +308,10 @@ impl PpoUpdater {
             if cfg.target_kl > 0.0 && epoch_kl / epoch_steps as f64 > cfg.target_kl {
                 break;
             }
+        }
+        if let Some(fused) = &self.fused {
+            // The critic's thread may still be taking the last step's Adam.
+            fused.settle();
         }
         let mut s = [0f32; Term::COUNT];
         sums.copy_data(&mut s, Term::COUNT);
