@@ -338,6 +338,11 @@ impl RunLog {
         self.awaiting_eval = Some(update);
     }
 
+    /// Whether rows wait for a background evaluation's result ([`Self::await_eval`]).
+    pub fn awaits_eval(&self) -> bool {
+        self.awaiting_eval.is_some()
+    }
+
     /// Records the evaluation of `update`'s policy and decides whether the run is solved by
     /// the configured criterion. A partial evaluation (stopped early, below the threshold)
     /// is recorded with the mean of the episodes it finished.

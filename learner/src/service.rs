@@ -15,8 +15,8 @@ use crate::remote_eval::RemoteEvaluator;
 use crate::run_log::{RunLog, StopReason};
 use crate::summary::Summary;
 use crate::training::{
-    confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, start_run, train_on_batch,
-    training_state, RunStart,
+    checkpoint_due, confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, start_run,
+    train_on_batch, training_state, RunStart,
 };
 use anyhow::Result;
 use proxima_protocol::{
@@ -568,8 +568,15 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    /// Writes a checkpoint when one is due.
-    fn checkpoint(&self) -> Result<()> {
+    /// Writes a checkpoint when one is due. A checkpoint covers `metrics.csv` up to its
+    /// update, so the judgement that holds back the latest rows comes first: a learner
+    /// killed after the checkpoint would otherwise resume past rows never written (a gap).
+    fn checkpoint(&mut self) -> Result<()> {
+        if checkpoint_due(self.cfg, &self.log) && self.log.awaits_eval() {
+            if let Some(done) = self.wait_for_judgement()? {
+                self.record_judgement(done)?;
+            }
+        }
         maybe_checkpoint(self.cfg, Some(&self.opts.run_dir), &self.updater, &self.log)
     }
 

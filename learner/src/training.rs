@@ -179,7 +179,12 @@ pub fn give_up_below(cfg: &PpoConfig) -> Option<f64> {
         .then_some(cfg.reward_threshold)
 }
 
-/// Writes a checkpoint into `run_dir` when `checkpoint_interval` updates have passed.
+/// Whether `checkpoint_interval` updates have passed since the last checkpoint.
+pub fn checkpoint_due(cfg: &PpoConfig, log: &RunLog) -> bool {
+    cfg.checkpoint_interval > 0 && log.updates % cfg.checkpoint_interval as u64 == 0
+}
+
+/// Writes a checkpoint into `run_dir` when one is due ([`checkpoint_due`]).
 pub fn maybe_checkpoint(
     cfg: &PpoConfig,
     run_dir: Option<&Path>,
@@ -187,7 +192,7 @@ pub fn maybe_checkpoint(
     log: &RunLog,
 ) -> Result<()> {
     if let Some(dir) = run_dir {
-        if cfg.checkpoint_interval > 0 && log.updates % cfg.checkpoint_interval as u64 == 0 {
+        if checkpoint_due(cfg, log) {
             checkpoint::save(
                 dir,
                 &cfg.env_id,
