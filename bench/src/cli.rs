@@ -103,6 +103,10 @@ pub struct Cli {
     /// Runs per environment of the sustained section (seeds 1..=N)
     #[arg(long, default_value_t = 1)]
     pub sustained_runs: u32,
+    /// The learner's --update-threads of the sustained section's runs, comma-separated (each
+    /// seed runs with each in turn; both give the ratio of 2 threads to 1)
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub sustained_update_threads: Vec<u32>,
     /// Tasks of the suite section, comma-separated
     #[arg(
         long,

@@ -237,6 +237,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     },
                     envs: cli.sustained_envs.clone(),
                     runs: cli.sustained_runs.max(1),
+                    update_threads: cli.sustained_update_threads.clone(),
                     max_env_steps: if cli.quick {
                         20_000
                     } else {
@@ -250,14 +251,16 @@ pub fn run(cli: Cli) -> Result<()> {
                 rows.extend(sustained::run(&opts, &progress)?);
                 notes.push(format!(
                     "sustained: `launch --actors 2 --quiet --seed S --run-dir <tmp> --env-id X --max-env-steps {} \
-                     --reward-threshold 1e9` (fast preset and the task's settings; the threshold cannot be reached, \
-                     so the run uses its whole budget) for S = 1..{}; env steps/s = summary.json env_steps_run / \
+                     --reward-threshold 1e9 --update-threads T` (fast preset and the task's settings; the threshold \
+                     cannot be reached, so the run uses its whole budget) for S = 1..{} and T in {:?}, taking turns; \
+                     env steps/s = summary.json env_steps_run / \
                      wall_seconds (learner clock) or / command seconds; learner fractions = summary.json timings / \
                      wall_seconds (rest = waiting for rollouts or for the background evaluator, receiving, validating, \
-                     logging); background evaluator = learner process CPU − its main thread's, over wall_seconds; actors \
+                     logging); other learner threads = learner process CPU − its main thread's (the critic's half with 2 \
+                     update threads, the background evaluator), over wall_seconds; actors \
                      on a core = (CPU of every process launch started − the learner's) / (2 × wall_seconds); policy lag = \
                      mean of metrics.csv's policy_lag.",
-                    opts.max_env_steps, opts.runs
+                    opts.max_env_steps, opts.runs, opts.update_threads
                 ));
             }
             Section::Transport => {

@@ -1,21 +1,25 @@
 //! Sustained throughput: the real `launch --actors 2` on a step budget it cannot end before
 //! (an unreachable threshold), and where the time of the run goes.
 //!
-//! For each environment and run k it runs `launch --actors 2 --quiet --seed k --run-dir <dir>
-//! --env-id X --max-env-steps N --reward-threshold 1e9` and reads back:
+//! For each environment, run k and update-thread count T (`--sustained-update-threads`,
+//! default 1 and 2, taking turns) it runs `launch --actors 2 --quiet --seed k --run-dir <dir>
+//! --env-id X --max-env-steps N --reward-threshold 1e9 --update-threads T` and reads back:
 //! - env steps/s: `env_steps_run / wall_seconds` of `summary.json` (the learner's clock,
 //!   from its start to its end) and over the whole command (spawn to exit);
 //! - the learner's time: `summary.json`'s `timings` (updates, batch building, publishing,
 //!   inline evaluation; the rest is waiting for rollouts or for the background evaluator's
 //!   judgement, receiving and validating rollouts, logging), each as a fraction of
 //!   `wall_seconds`; the CPU of the learner's other threads (the background evaluator) as
-//!   a fraction of it too;
+//!   a fraction of it too (with 2 update threads that includes the critic's half);
 //! - the actors: CPU seconds of every process the command started (this process's
 //!   `RUSAGE_CHILDREN` before and after, which counts the grandchildren `launch` waited for)
 //!   less the learner's (its start-up included), over 2 × `wall_seconds`: the fraction of their time on a core; the
 //!   rest is waiting for newer weights or for a core;
 //! - the policy lag: the mean of `metrics.csv`'s `policy_lag` column over the updates, and
-//!   the stale rollouts dropped.
+//!   the stale rollouts dropped;
+//! - with 2 update threads, the gradient steps per update whose critic half the main thread
+//!   took back (`timings.critic_halves_taken_back`: the second core was not free), and the
+//!   ratio of env steps/s with 2 threads to 1 on the same seed.
 
 use crate::report::Row;
 use crate::time_to_solved::{log_tail, read_summary, timed_run};
@@ -36,6 +40,8 @@ pub struct SustainedOptions {
     /// The step budget of each run.
     pub max_env_steps: u64,
     pub actors: u32,
+    /// The learner's `--update-threads` of the runs (each seed runs with each in turn).
+    pub update_threads: Vec<u32>,
     pub work_dir: PathBuf,
     pub run_timeout: Duration,
 }
@@ -83,11 +89,13 @@ struct Measured {
     actors_on_cpu: f64,
     policy_lag: f64,
     stale: f64,
+    /// Gradient steps whose critic half the main thread took back (2 update threads).
+    taken_back: f64,
 }
 
-fn run_once(opts: &SustainedOptions, env: &str, seed: u32) -> Result<Measured> {
-    let dir = opts.work_dir.join(format!("{env}-{seed}"));
-    let log = opts.work_dir.join(format!("{env}-{seed}.log"));
+fn run_once(opts: &SustainedOptions, env: &str, seed: u32, threads: u32) -> Result<Measured> {
+    let dir = opts.work_dir.join(format!("{env}-{seed}-{threads}"));
+    let log = opts.work_dir.join(format!("{env}-{seed}-{threads}.log"));
     let log_file =
         std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
     let mut cmd = Command::new(&opts.launch);
@@ -97,7 +105,8 @@ fn run_once(opts: &SustainedOptions, env: &str, seed: u32) -> Result<Measured> {
         .arg(&dir)
         .args(["--env-id", env, "--max-env-steps"])
         .arg(opts.max_env_steps.to_string())
-        .args(["--reward-threshold", "1e9"])
+        .args(["--reward-threshold", "1e9", "--update-threads"])
+        .arg(threads.to_string())
         .stdin(Stdio::null())
         .stdout(Stdio::from(log_file.try_clone()?))
         .stderr(Stdio::from(log_file));
@@ -149,6 +158,7 @@ fn run_once(opts: &SustainedOptions, env: &str, seed: u32) -> Result<Measured> {
         actors_on_cpu: (children_cpu - process_cpu - startup_cpu) / (opts.actors as f64 * wall),
         policy_lag: mean_policy_lag(&dir),
         stale: f(&s["stale_rollouts"]),
+        taken_back: f(&t["critic_halves_taken_back"]),
     })
 }
 
@@ -157,25 +167,64 @@ pub fn run(opts: &SustainedOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>>
     std::fs::create_dir_all(&opts.work_dir)?;
     let mut rows = Vec::new();
     for env in &opts.envs {
-        let mut runs = Vec::new();
+        // runs[i]: the runs with update_threads[i]; each seed with each in turn, so that a
+        // slow phase of the machine hits all alike.
+        let mut runs: Vec<Vec<Measured>> = opts.update_threads.iter().map(|_| Vec::new()).collect();
         for seed in 1..=opts.runs {
-            let m = run_once(opts, env, seed)?;
-            progress(&format!(
-                "sustained: {env} seed {seed}: {:.0} env steps/s over {:.1} s; learner: update {:.0} %, batches {:.0} %, \
-                 publishing {:.0} %, rest {:.0} %; actors on a core {:.0} %; policy lag {:.2}",
-                m.steps_per_s,
-                m.wall,
-                100.0 * m.update,
-                100.0 * m.batch,
-                100.0 * m.publish,
-                100.0 * m.rest,
-                100.0 * m.actors_on_cpu,
-                m.policy_lag
-            ));
-            runs.push(m);
+            for (i, &threads) in opts.update_threads.iter().enumerate() {
+                let m = run_once(opts, env, seed, threads)?;
+                progress(&format!(
+                    "sustained: {env} seed {seed}, {threads} update thread(s): {:.0} env steps/s over {:.1} s; \
+                     learner: update {:.0} %, batches {:.0} %, publishing {:.0} %, rest {:.0} %; \
+                     actors on a core {:.0} %; policy lag {:.2}",
+                    m.steps_per_s,
+                    m.wall,
+                    100.0 * m.update,
+                    100.0 * m.batch,
+                    100.0 * m.publish,
+                    100.0 * m.rest,
+                    100.0 * m.actors_on_cpu,
+                    m.policy_lag
+                ));
+                runs[i].push(m);
+            }
         }
+        for (runs, threads) in runs.iter().zip(&opts.update_threads) {
+            rows.extend(rows_of(opts, env, *threads, runs));
+        }
+        if let (Some(one), Some(two)) = (
+            opts.update_threads.iter().position(|&t| t == 1),
+            opts.update_threads.iter().position(|&t| t == 2),
+        ) {
+            let ratios: Vec<f64> = runs[two]
+                .iter()
+                .zip(&runs[one])
+                .map(|(b, a)| b.steps_per_s / a.steps_per_s)
+                .collect();
+            let case = format!(
+                "{env}, --actors {}, {} steps",
+                opts.actors,
+                crate::report::fmt_num(opts.max_env_steps as f64)
+            );
+            rows.push(Row::from_samples(
+                SECTION,
+                &case,
+                "env steps/s, 2 update threads / 1 (same seed)",
+                "ratio",
+                ratios,
+            ));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&opts.work_dir);
+    Ok(rows)
+}
+
+/// The rows of one environment's runs with `threads` update threads.
+fn rows_of(opts: &SustainedOptions, env: &str, threads: u32, runs: &[Measured]) -> Vec<Row> {
+    let mut rows = Vec::new();
+    {
         let case = format!(
-            "{env}, --actors {}, {} steps",
+            "{env}, --actors {}, {} steps, --update-threads {threads}",
             opts.actors,
             crate::report::fmt_num(opts.max_env_steps as f64)
         );
@@ -218,7 +267,7 @@ pub fn run(opts: &SustainedOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>>
             col(&|m| m.learner_cpu),
         );
         add(
-            "background evaluator CPU / wall",
+            "learner's other threads (critic's half, evaluator) CPU / wall",
             "fraction",
             col(&|m| m.evaluator_cpu),
         );
@@ -233,7 +282,13 @@ pub fn run(opts: &SustainedOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>>
             col(&|m| m.policy_lag),
         );
         add("stale rollouts dropped", "rollouts", col(&|m| m.stale));
+        if threads == 2 {
+            add(
+                "critic halves taken back by the main thread",
+                "steps/update",
+                col(&|m| m.taken_back / m.updates),
+            );
+        }
     }
-    let _ = std::fs::remove_dir_all(&opts.work_dir);
-    Ok(rows)
+    rows
 }
