@@ -131,7 +131,12 @@ impl CriticThread {
 
 impl Drop for CriticThread {
     fn drop(&mut self) {
+        // Both channels the thread may wait on are closed first: a step that panicked
+        // between the critic's `CriticDone` and its Adam coefficients leaves the thread
+        // waiting for those, and the join would wait for ever.
         drop(self.posted.take());
+        let (closed, _) = bounded(1);
+        drop(std::mem::replace(&mut self.adam, closed));
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }
