@@ -135,7 +135,7 @@ pub struct LaunchArgs {
     /// With --join: give up after this many seconds without the learner's host
     #[arg(long, default_value_t = 60.0)]
     pub learner_timeout: f64,
-    /// The learner's threads per gradient step (its --update-threads): 2 runs the critic's half beside the actor's, same numbers; default 2 on a machine of two cores or more
+    /// The learner's threads per gradient step (its --update-threads): 2 runs the critic's half beside the actor's, same numbers, faster long runs; 1 (default) leaves the second core to the background evaluator
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
     pub update_threads: Option<u32>,
     /// With --listen/--join: the bridge propagates every N ms instead of waking on events

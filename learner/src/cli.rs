@@ -40,7 +40,8 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     torch_threads: i32,
     /// Threads of each gradient step: 2 runs the critic's half beside the actor's (the same
-    /// numbers, bit for bit); default 2 where the machine has two cores or more, else 1
+    /// numbers, bit for bit): faster long runs where a core is free; 1 (default) leaves the
+    /// second core to the background evaluator, which short runs wait for
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
     update_threads: Option<u32>,
     /// Print only the final lines
@@ -125,9 +126,7 @@ pub fn main(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> ! {
         crate::exit_now(0);
     }
     tch::set_num_threads(args.torch_threads.max(1));
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let update_threads = args.update_threads.map_or(cores.min(2), |n| n as usize);
-    crate::update::set_default_update_threads(update_threads);
+    crate::update::set_default_update_threads(args.update_threads.unwrap_or(1) as usize);
     proxima_protocol::shutdown::install();
     let in_process =
         args.in_process || cfg.advantage == crate::config::AdvantageKind::EpisodeReturns;
