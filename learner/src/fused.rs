@@ -41,7 +41,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use tch::{Device, Kind, Tensor};
 
 mod critic_thread;
-use critic_thread::{take_job, wait_for, CriticDone, CriticJob, CriticThread};
+use critic_thread::{take_job, wait_for, CriticJob, CriticThread};
 
 /// One parameter tensor of a [`Net`]: `len` floats at `flat` in the policy's buffer, all
 /// of `tensor` (an index into [`Net::weights`] and [`Net::grads`]).
@@ -386,16 +386,9 @@ impl Net {
         }
     }
 
-    /// The work buffers for the minibatch size of `x`, made on first use.
-    fn work_for(&mut self, x: &Tensor) -> usize {
-        let b = x.size()[0] as usize;
-        match self.work.iter().position(|w| w.b == b) {
-            Some(i) => i,
-            None => {
-                self.work.push(NetWork::new(x, self.hidden, self.heads));
-                self.work.len() - 1
-            }
-        }
+    /// Makes the work buffers for the minibatch size of `x` (a size met for the first time).
+    fn add_work(&mut self, x: &Tensor) {
+        self.work.push(NetWork::new(x, self.hidden, self.heads));
     }
 
     fn work(&self, b: usize) -> &NetWork {
@@ -742,8 +735,8 @@ pub struct FusedStep {
     obs_dim: usize,
     /// Flat-buffer offsets of `obs_rms.mean` and `.var`, when the policy normalises.
     obs_rms: Option<(usize, usize)>,
-    /// `[b, obs_dim]` the (normalised) observations, one per minibatch size met.
-    inputs: Vec<Tensor>,
+    /// `[b, obs_dim]` the (normalised) observations with their `b`, one per minibatch size met.
+    inputs: Vec<(usize, Tensor)>,
     actor: Net,
     /// Behind a lock: the critic's thread holds it for the critic's half of a step.
     critic: Arc<Mutex<Net>>,
@@ -826,18 +819,18 @@ impl FusedStep {
     /// work buffer of its size, made with both networks' buffers on first use; the size.
     fn load_input(&mut self, mb: &Minibatch, flat: &Tensor) -> usize {
         let b = mb.obs.size()[0] as usize;
-        let k = match self.inputs.iter().position(|x| x.size()[0] as usize == b) {
+        let k = match self.inputs.iter().position(|(size, _)| *size == b) {
             Some(k) => k,
             None => {
                 let x = Tensor::zeros([b as i64, self.obs_dim as i64], (Kind::Float, Device::Cpu));
-                self.actor.work_for(&x);
-                lock(&self.critic).work_for(&x);
-                self.inputs.push(x);
+                self.actor.add_work(&x);
+                lock(&self.critic).add_work(&x);
+                self.inputs.push((b, x));
                 self.inputs.len() - 1
             }
         };
         let d = self.obs_dim;
-        let (x, obs) = (floats_mut(&self.inputs[k]), column(&mb.obs));
+        let (x, obs) = (floats_mut(&self.inputs[k].1), column(&mb.obs));
         let obs = floats(&obs);
         match self.obs_rms {
             None => x.copy_from_slice(&obs[..b * d]),
@@ -938,13 +931,7 @@ impl FusedStep {
             Some(job) => {
                 self.taken_back += 1;
                 let net = lock(&self.critic);
-                let (ret, old) = (floats(&ret), floats(&old));
-                let value_loss_sum = net.value_half(b, ret, old, &job.loss, measure);
-                let done = CriticDone {
-                    squared_norm: net.squared_norm(),
-                    value_loss_sum,
-                };
-                (done, Some(net))
+                (job.run(&net), Some(net))
             }
             None => (wait_for(&thread.done).expect(gone), None),
         };

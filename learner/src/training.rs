@@ -104,6 +104,7 @@ pub fn start_run(
             );
         }
     }
+    log.timings.update_threads = updater.update_threads();
     Ok(RunStart {
         updater,
         log,
@@ -138,7 +139,6 @@ pub fn train_on_batch(
     updater.policy.update_obs_statistics(&batch.obs)?;
     let trained = std::time::Instant::now();
     log.timings.update_seconds += (trained - start).as_secs_f64();
-    log.timings.update_threads = updater.update_threads();
     log.timings.critic_halves_taken_back = updater.fused_step().map_or(0, |f| f.steps_taken_back());
     after_update(updater)?;
     log.timings.publish_seconds += trained.elapsed().as_secs_f64();

@@ -16,6 +16,24 @@ pub(super) struct CriticJob {
     pub measure: bool,
 }
 
+impl CriticJob {
+    /// The critic's half of the job's step on `net` (on whichever thread took the job).
+    pub fn run(&self, net: &Net) -> CriticDone {
+        // SAFETY: the actor's thread keeps the minibatch's columns alive until it has the
+        // `CriticDone` (from this thread or its own).
+        let (ret, old) = unsafe {
+            (
+                self.returns.range(0, self.b),
+                self.old_values.range(0, self.b),
+            )
+        };
+        CriticDone {
+            value_loss_sum: net.value_half(self.b, ret, old, &self.loss, self.measure),
+            squared_norm: net.squared_norm(),
+        }
+    }
+}
+
 /// The critic's half of a step, done: its squared gradient norm and (when measured) the
 /// sum of the value loss.
 pub(super) struct CriticDone {
@@ -99,15 +117,7 @@ impl CriticThread {
                     // Held until the critic's Adam is done: whoever locks it next (the next
                     // step, `settle`) sees the step finished.
                     let net = lock(&critic);
-                    // SAFETY: the actor's thread waits for `CriticDone` before the
-                    // minibatch's columns can go.
-                    let (ret, old) =
-                        unsafe { (job.returns.range(0, job.b), job.old_values.range(0, job.b)) };
-                    let value_loss_sum = net.value_half(job.b, ret, old, &job.loss, job.measure);
-                    let sent = done_tx.send(CriticDone {
-                        squared_norm: net.squared_norm(),
-                        value_loss_sum,
-                    });
+                    let sent = done_tx.send(job.run(&net));
                     let Some(step) = sent.ok().and_then(|_| wait_for(&adam_rx)) else {
                         return;
                     };
