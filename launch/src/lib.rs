@@ -135,9 +135,9 @@ pub struct LaunchArgs {
     /// With --join: give up after this many seconds without the learner's host
     #[arg(long, default_value_t = 60.0)]
     pub learner_timeout: f64,
-    /// The learner's threads per gradient step (its --update-threads): 2 runs the critic's half beside the actor's, same numbers, faster long runs; 1 (default) leaves the second core to the background evaluator
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
-    pub update_threads: Option<u32>,
+    /// The learner's threads per gradient step (its --update-threads): 2 runs the critic's half beside the actor's (same numbers); auto (the learner's default) does so except while the background evaluator plays; 1 keeps one
+    #[arg(long, value_name = "1|2|auto", value_parser = ["1", "2", "auto"])]
+    pub update_threads: Option<String>,
     /// With --listen/--join: the bridge propagates every N ms instead of waking on events
     #[arg(long, hide = true)]
     pub bridge_poll_ms: Option<u64>,
@@ -511,8 +511,8 @@ fn run_inner(args: LaunchArgs) -> Result<i32> {
         if resume {
             c.arg("--resume");
         }
-        if let Some(n) = args.update_threads {
-            c.arg("--update-threads").arg(n.to_string());
+        if let Some(n) = &args.update_threads {
+            c.arg("--update-threads").arg(n);
         }
         c
     };

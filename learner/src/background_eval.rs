@@ -15,6 +15,8 @@
 use crate::evaluate::{evaluate_solved_split, EvalResult};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use proxima_policy::{HostPolicy, PolicyArch};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 
 /// What to evaluate: a weights snapshot and the counters it was taken at.
@@ -46,6 +48,9 @@ pub struct BackgroundEvaluator {
     jobs: Option<Sender<EvalJob>>,
     results: Receiver<EvalDone>,
     busy: bool,
+    /// Set from a job's hand-over until its episodes are played (not until the learner
+    /// collects the result, as `busy`): whether this thread is using a core right now.
+    playing: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -66,6 +71,8 @@ impl BackgroundEvaluator {
         let (job_tx, job_rx) = bounded::<EvalJob>(1);
         let (done_tx, done_rx) = bounded::<EvalDone>(1);
         let env_id = env_id.to_string();
+        let playing = Arc::new(AtomicBool::new(false));
+        let played = playing.clone();
         let handle = std::thread::Builder::new()
             .name("evaluator".into())
             .spawn(move || {
@@ -85,6 +92,7 @@ impl BackgroundEvaluator {
                                 confirm,
                             )
                         });
+                    played.store(false, Ordering::Release);
                     if done_tx.send(EvalDone { job, result }).is_err() {
                         return;
                     }
@@ -95,8 +103,15 @@ impl BackgroundEvaluator {
             jobs: Some(job_tx),
             results: done_rx,
             busy: false,
+            playing,
             handle: Some(handle),
         })
+    }
+
+    /// Set while the thread plays a job's episodes: what the learner's update yields the
+    /// second core to ([`crate::update::PpoUpdater::yield_second_core_while`]).
+    pub fn playing(&self) -> Arc<AtomicBool> {
+        self.playing.clone()
     }
 
     /// Whether an evaluation is running.
@@ -109,12 +124,16 @@ impl BackgroundEvaluator {
         if self.busy {
             return false;
         }
+        self.playing.store(true, Ordering::Release);
         match self.jobs.as_ref().map(|tx| tx.send(job)) {
             Some(Ok(())) => {
                 self.busy = true;
                 true
             }
-            _ => false,
+            _ => {
+                self.playing.store(false, Ordering::Release);
+                false
+            }
         }
     }
 
@@ -176,6 +195,7 @@ mod tests {
             weights: vec![0.0; arch.num_params()],
             seed: 1,
         };
+        let playing = ev.playing();
         assert!(ev.submit(job.clone()));
         assert!(ev.is_busy());
         assert!(!ev.submit(job), "a second job while busy is refused");
@@ -186,6 +206,10 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(1));
         };
         assert!(!ev.is_busy());
+        assert!(
+            !playing.load(Ordering::Acquire),
+            "done playing once the result is out"
+        );
         assert_eq!(done.job.update, 3);
         let r = done.result.unwrap();
         // Zero weights: equal logits, greedy action 0 always; CartPole falls in ~10 steps.

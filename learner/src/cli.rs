@@ -40,10 +40,10 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     torch_threads: i32,
     /// Threads of each gradient step: 2 runs the critic's half beside the actor's (the same
-    /// numbers, bit for bit): faster long runs where a core is free; 1 (default) leaves the
-    /// second core to the background evaluator, which short runs wait for
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
-    update_threads: Option<u32>,
+    /// numbers, bit for bit); auto (default) does so except while the background evaluator
+    /// plays, which then has the second core; 1 keeps one thread
+    #[arg(long, value_name = "1|2|auto", default_value = "auto")]
+    update_threads: crate::update::UpdateThreads,
     /// Print only the final lines
     #[arg(long)]
     quiet: bool,
@@ -126,7 +126,7 @@ pub fn main(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> ! {
         crate::exit_now(0);
     }
     tch::set_num_threads(args.torch_threads.max(1));
-    crate::update::set_default_update_threads(args.update_threads.unwrap_or(1) as usize);
+    crate::update::set_default_update_threads(args.update_threads);
     proxima_protocol::shutdown::install();
     let in_process =
         args.in_process || cfg.advantage == crate::config::AdvantageKind::EpisodeReturns;

@@ -17,7 +17,10 @@
 //! thousand floats. On two threads the halves overlap: a learner's update is most of a
 //! run's time, and the second core is otherwise idle while the actors wait for weights.
 //!
-//! The second thread and the hand-over between the two are [`critic_thread`]'s.
+//! The second thread and the hand-over between the two are [`critic_thread`]'s. A step
+//! given a flag to yield to ([`FusedStep::yield_second_core_while`]: the background
+//! evaluator playing its episodes) runs both halves on the calling thread while the flag is
+//! set, so that the two threads of the update do not take the evaluator's core.
 //!
 //! The halves do the same arithmetic in the same order on one thread or two, and the norm
 //! is the actor's squared norm plus the critic's, so a run's numbers do not depend on the
@@ -37,6 +40,7 @@ use crate::distribution::HALF_LN_2PI;
 use crate::network::Policy;
 use crate::optim::FlatAdam;
 use proxima_policy::{ActionDistribution, Activation, OBS_NORM_CLIP, OBS_NORM_EPSILON};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use tch::{Device, Kind, Tensor};
 
@@ -741,8 +745,12 @@ pub struct FusedStep {
     /// Behind a lock: the critic's thread holds it for the critic's half of a step.
     critic: Arc<Mutex<Net>>,
     critic_thread: Option<CriticThread>,
+    /// While set, steps run on this thread alone (the second core is someone else's).
+    yield_to: Option<Arc<AtomicBool>>,
     /// Steps whose critic half this thread took back from the critic's thread.
     taken_back: u64,
+    /// Steps run on this thread alone because `yield_to` was set.
+    yielded: u64,
 }
 
 impl FusedStep {
@@ -769,7 +777,9 @@ impl FusedStep {
             actor: Net::new(policy, false),
             critic: Arc::new(Mutex::new(Net::new(policy, true))),
             critic_thread: None,
+            yield_to: None,
             taken_back: 0,
+            yielded: 0,
         };
         step.load_weights(policy.flat());
         step
@@ -788,6 +798,20 @@ impl FusedStep {
     pub fn on_one_thread(mut self) -> Self {
         self.critic_thread = None;
         self
+    }
+
+    /// Steps on the critic's thread (where the step has one) only while `flag` is clear: a
+    /// step that finds it set runs both halves here (the same numbers). The learner passes
+    /// the background evaluator's "playing" flag, so that an update and a judgement do not
+    /// compete for the second core.
+    pub fn yield_second_core_while(&mut self, flag: Arc<AtomicBool>) {
+        self.yield_to = Some(flag);
+    }
+
+    /// Steps so far run on the calling thread alone because the flag of
+    /// [`FusedStep::yield_second_core_while`] was set.
+    pub fn steps_yielded(&self) -> u64 {
+        self.yielded
     }
 
     /// Threads a step runs on: 1, or 2 with the critic's thread.
@@ -905,7 +929,12 @@ impl FusedStep {
         max_norm: f64,
         lr: f64,
     ) -> (f64, Option<Tensor>) {
-        if self.critic_thread.is_none() {
+        let yields = self.critic_thread.is_some()
+            && (self.yield_to.as_ref()).is_some_and(|f| f.load(Ordering::Acquire));
+        if self.critic_thread.is_none() || yields {
+            self.yielded += yields as u64;
+            // The critic's Adam of the previous step may still run on its thread: the
+            // critic's lock in both calls waits for it.
             let terms = self.loss_and_grad(mb, cfg, measure, flat);
             return (self.clip_and_adam(adam, flat, max_norm, lr), terms);
         }
@@ -1300,19 +1329,42 @@ mod tests {
                 // Its critic thread held off every job of the first two updates: the
                 // actor's thread takes each back, and then some of the third's or none.
                 let mut back = PpoUpdater::new(held, &cfg).with_update_threads(2);
+                // Yielding the second core in the first and last update (the flag an
+                // evaluator sets while it plays), not in the second: the paths alternate.
+                let mut yielder = Policy::new(one.policy.arch(), Device::Cpu).unwrap();
+                yielder
+                    .load_flat(&one.policy.to_flat_vec().unwrap())
+                    .unwrap();
+                let mut yielding = PpoUpdater::new(yielder, &cfg).with_update_threads(2);
+                let evaluator_plays = Arc::new(AtomicBool::new(false));
+                yielding.yield_second_core_while(evaluator_plays.clone());
                 assert_eq!((one.update_threads(), two.update_threads()), (1, 2));
                 let start = one.policy.to_flat_vec().unwrap();
                 for round in 0..3 {
                     let held = back.fused_step().expect("the fused step");
                     held.hold_critic_thread(round < 2);
+                    evaluator_plays.store(round != 1, Ordering::Release);
                     let a = one.update(&batch, &cfg, 1e-3);
                     let b = two.update(&batch, &cfg, 1e-3);
                     let c = back.update(&batch, &cfg, 1e-3);
+                    let d = yielding.update(&batch, &cfg, 1e-3);
                     assert_eq!(format!("{a:?}"), format!("{b:?}"), "{dist} round {round}");
                     assert_eq!(format!("{a:?}"), format!("{c:?}"), "{dist} round {round}");
+                    assert_eq!(format!("{a:?}"), format!("{d:?}"), "{dist} round {round}");
                 }
                 let taken_back = back.fused_step().unwrap().steps_taken_back();
                 assert!(taken_back >= 2 * steps_per_update(&cfg), "{taken_back}");
+                let yielded = yielding.fused_step().unwrap().steps_yielded();
+                assert_eq!(yielded, 2 * steps_per_update(&cfg), "steps yielded");
+                assert_eq!(two.fused_step().unwrap().steps_yielded(), 0);
+                assert!(
+                    one.policy.flat().equal(yielding.policy.flat()),
+                    "{dist} target_kl {target_kl}: yielding"
+                );
+                assert!(
+                    one.adam.exp_avg_sq.equal(&yielding.adam.exp_avg_sq),
+                    "{dist} target_kl {target_kl}: yielding"
+                );
                 let what = format!("{dist} target_kl {target_kl}");
                 let moved = max_abs(&(one.policy.flat() - Tensor::from_slice(&start)));
                 assert!(moved > 1e-3, "{what}: the updates moved nothing");

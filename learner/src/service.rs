@@ -18,6 +18,7 @@ use crate::training::{
     checkpoint_due, confirm_episodes, eval_seed, give_up_below, maybe_checkpoint, start_run,
     train_on_batch, training_state, RunStart,
 };
+use crate::update::{default_update_threads, UpdateThreads};
 use anyhow::Result;
 use proxima_protocol::{
     open_node, shutdown, unix_ms_now, ControlPublisher, Node, Received, Rejection,
@@ -161,7 +162,7 @@ impl<'a> Learner<'a> {
         let learner_start = unix_ms_now();
         let node = open_node(&opts.run, "learner")?;
         let RunStart {
-            updater,
+            mut updater,
             log,
             obs_dim,
             device,
@@ -243,6 +244,13 @@ impl<'a> Learner<'a> {
                 .map_err(anyhow::Error::msg)?,
             ))
         };
+        if let (UpdateThreads::Auto, Some(Evaluator::InThread(bg))) =
+            (default_update_threads(), &background)
+        {
+            // The update's second thread and a judgement would share the second core: the
+            // judgement, which decides when the run stops, gets it.
+            updater.yield_second_core_while(bg.playing());
+        }
         let needed = if cfg.synchronous {
             (segments_per_version(cfg, opts.num_actors) * opts.num_actors) as usize
         } else {

@@ -78,6 +78,10 @@ pub struct Timings {
     /// having started it by the end of the actor's half (a second core busy elsewhere).
     #[serde(default)]
     pub critic_halves_taken_back: u64,
+    /// Gradient steps run on the main thread alone while the background evaluator played
+    /// (`--update-threads auto`: the update yields the second core to a judgement).
+    #[serde(default)]
+    pub steps_yielded_to_evaluator: u64,
     /// CPU seconds of the main thread, and of every thread of the process, from the run
     /// log's start (the learner's clock) to the end.
     pub main_thread_cpu_seconds: f64,

@@ -139,7 +139,10 @@ pub fn train_on_batch(
     updater.policy.update_obs_statistics(&batch.obs)?;
     let trained = std::time::Instant::now();
     log.timings.update_seconds += (trained - start).as_secs_f64();
-    log.timings.critic_halves_taken_back = updater.fused_step().map_or(0, |f| f.steps_taken_back());
+    if let Some(fused) = updater.fused_step() {
+        log.timings.critic_halves_taken_back = fused.steps_taken_back();
+        log.timings.steps_yielded_to_evaluator = fused.steps_yielded();
+    }
     after_update(updater)?;
     log.timings.publish_seconds += trained.elapsed().as_secs_f64();
     if evaluate_inline && (log.updates + 1) % cfg.eval_interval as u64 == 0 {

@@ -13,7 +13,8 @@ use proxima_policy::ActionDistribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::Arc;
 use tch::{Kind, Tensor};
 
 /// What one update measured: losses, entropy, KL and clip fraction averaged over the
@@ -56,20 +57,62 @@ enum Column {
     Advantages,
 }
 
-/// Threads a new [`PpoUpdater`]'s gradient steps run on (1 until
-/// [`set_default_update_threads`]): a setting of the process, as libtorch's thread count is.
-static DEFAULT_UPDATE_THREADS: AtomicUsize = AtomicUsize::new(1);
+/// The threads of each gradient step, as `--update-threads` gives them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UpdateThreads {
+    /// The calling thread alone.
+    One,
+    /// The critic's half of each fused step on a thread of its own (the same numbers, bit
+    /// for bit).
+    Two,
+    /// Two, except while the background evaluator plays (see
+    /// [`PpoUpdater::yield_second_core_while`]): the learner's default.
+    Auto,
+}
 
-/// Sets the threads of every [`PpoUpdater`] made from now on: 2 puts the critic's half of
-/// each fused gradient step on a thread of its own (the same numbers, bit for bit); 1 keeps
-/// one.
-pub fn set_default_update_threads(threads: usize) {
-    DEFAULT_UPDATE_THREADS.store(threads.clamp(1, 2), Ordering::Relaxed);
+impl std::str::FromStr for UpdateThreads {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "1" => Ok(Self::One),
+            "2" => Ok(Self::Two),
+            "auto" => Ok(Self::Auto),
+            _ => Err(format!("'{s}' is not 1, 2 or auto")),
+        }
+    }
+}
+
+impl std::fmt::Display for UpdateThreads {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::One => "1",
+            Self::Two => "2",
+            Self::Auto => "auto",
+        })
+    }
+}
+
+/// The threads of a new [`PpoUpdater`]'s gradient steps ([`UpdateThreads::One`] until
+/// [`set_default_update_threads`]): a setting of the process, as libtorch's thread count is.
+static DEFAULT_UPDATE_THREADS: AtomicU8 = AtomicU8::new(0);
+
+/// Sets the threads of every [`PpoUpdater`] made from now on.
+pub fn set_default_update_threads(threads: UpdateThreads) {
+    let code = match threads {
+        UpdateThreads::One => 0,
+        UpdateThreads::Two => 1,
+        UpdateThreads::Auto => 2,
+    };
+    DEFAULT_UPDATE_THREADS.store(code, Ordering::Relaxed);
 }
 
 /// See [`set_default_update_threads`].
-pub fn default_update_threads() -> usize {
-    DEFAULT_UPDATE_THREADS.load(Ordering::Relaxed)
+pub fn default_update_threads() -> UpdateThreads {
+    match DEFAULT_UPDATE_THREADS.load(Ordering::Relaxed) {
+        0 => UpdateThreads::One,
+        1 => UpdateThreads::Two,
+        _ => UpdateThreads::Auto,
+    }
 }
 
 /// The policy, its optimizer and the generator of minibatch order: everything an update changes.
@@ -93,8 +136,8 @@ impl PpoUpdater {
         let rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_0f_u64.rotate_left(17));
         let fused = FusedStep::supports(&policy).then(|| FusedStep::new(&policy));
         let fused = match default_update_threads() {
-            1 => fused,
-            _ => fused.map(FusedStep::with_critic_thread),
+            UpdateThreads::One => fused,
+            UpdateThreads::Two | UpdateThreads::Auto => fused.map(FusedStep::with_critic_thread),
         };
         let analytic = (fused.is_none() && AnalyticGrad::supports(&policy))
             .then(|| AnalyticGrad::new(&policy));
@@ -141,6 +184,16 @@ impl PpoUpdater {
             _ => f.with_critic_thread(),
         });
         self
+    }
+
+    /// Gradient steps on two threads only while `flag` is clear (the background evaluator's
+    /// "playing" flag: [`UpdateThreads::Auto`]); a step that finds it set runs on the
+    /// calling thread alone, with the same numbers. Without a second thread it changes
+    /// nothing.
+    pub fn yield_second_core_while(&mut self, flag: Arc<AtomicBool>) {
+        if let Some(fused) = &mut self.fused {
+            fused.yield_second_core_while(flag);
+        }
     }
 
     /// Threads a gradient step runs on.
