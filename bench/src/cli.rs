@@ -104,9 +104,15 @@ pub struct Cli {
     #[arg(long, default_value_t = 1)]
     pub sustained_runs: u32,
     /// The learner's --update-threads of the sustained section's runs, comma-separated (each
-    /// seed runs with each in turn; both give the ratio of 2 threads to 1)
-    #[arg(long, value_delimiter = ',', default_value = "1,2")]
-    pub sustained_update_threads: Vec<u32>,
+    /// seed runs with each in turn; with 1 among them, each other's ratio to it)
+    #[arg(long, value_delimiter = ',', default_value = "1,auto",
+          value_parser = clap::builder::PossibleValuesParser::new(["1", "2", "auto"]))]
+    pub sustained_update_threads: Vec<String>,
+    /// Another build's launch binary (e.g. an older commit's, as `scripts/build-baseline`
+    /// makes it), run by the sustained section on each seed in the same turn: the ratio of
+    /// this build to it
+    #[arg(long, value_name = "LAUNCH")]
+    pub sustained_baseline: Option<PathBuf>,
     /// Tasks of the suite section, comma-separated
     #[arg(
         long,

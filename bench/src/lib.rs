@@ -238,6 +238,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     envs: cli.sustained_envs.clone(),
                     runs: cli.sustained_runs.max(1),
                     update_threads: cli.sustained_update_threads.clone(),
+                    baseline: cli.sustained_baseline.clone(),
                     max_env_steps: if cli.quick {
                         20_000
                     } else {
@@ -252,7 +253,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 notes.push(format!(
                     "sustained: `launch --actors 2 --quiet --seed S --run-dir <tmp> --env-id X --max-env-steps {} \
                      --reward-threshold 1e9 --update-threads T` (fast preset and the task's settings; the threshold \
-                     cannot be reached, so the run uses its whole budget) for S = 1..{} and T in {:?}, taking turns; \
+                     cannot be reached, so the run uses its whole budget) for S = 1..{} and T in {:?}{}, taking turns; \
                      env steps/s = summary.json env_steps_run / \
                      wall_seconds (learner clock) or / command seconds; learner fractions = summary.json timings / \
                      wall_seconds (rest = waiting for rollouts or for the background evaluator, receiving, validating, \
@@ -260,7 +261,13 @@ pub fn run(cli: Cli) -> Result<()> {
                      update threads, the background evaluator), over wall_seconds; actors \
                      on a core = (CPU of every process launch started − the learner's) / (2 × wall_seconds); policy lag = \
                      mean of metrics.csv's policy_lag.",
-                    opts.max_env_steps, opts.runs, opts.update_threads
+                    opts.max_env_steps,
+                    opts.runs,
+                    opts.update_threads,
+                    match &opts.baseline {
+                        Some(b) => format!(", and {} without --update-threads in the same turn", b.display()),
+                        None => String::new(),
+                    }
                 ));
             }
             Section::Transport => {

@@ -148,7 +148,8 @@ fn suite_section_runs_every_task_once_with_tiny_budgets() {
 /// The sustained section (not part of the default run): `--only sustained --quick` runs
 /// `launch --actors 2` on a 20,000-step budget for CartPole and Acrobot and reads the
 /// learner's timings back from summary.json: each environment has its rows, the learner's
-/// fractions of its time add up, and the actors' share of a core lies in [0, 1].
+/// fractions of its time add up, the actors' share of a core lies in [0, 1], and the runs
+/// with `--update-threads auto` have their rows and their ratio to one thread.
 #[test]
 fn sustained_section_reads_the_learners_timings() {
     let out = std::env::temp_dir().join(format!(
@@ -193,5 +194,21 @@ fn sustained_section_reads_the_learners_timings() {
         );
         assert!((busy + of("learner: rest (waiting, receiving, logging)") - 1.0).abs() < 1e-9);
         assert!((0.0..=1.0).contains(&of("actors on a core (CPU / actors × wall)")));
+        // The default settings, 1 and auto, each seed with both: auto's ratio to 1 thread.
+        let ratio = of("env steps/s, --update-threads auto / 1 update thread (same seed)");
+        assert!(ratio.is_finite() && ratio > 0.0, "{env}: ratio {ratio}");
+        let auto_case = |r: &&serde_json::Value| {
+            r["case"].as_str().unwrap().starts_with(env)
+                && r["case"]
+                    .as_str()
+                    .unwrap()
+                    .ends_with("--update-threads auto")
+        };
+        assert!(
+            rows.iter()
+                .filter(auto_case)
+                .any(|r| r["metric"] == "steps on the main thread while the evaluator played"),
+            "{env}: no auto rows in {json}"
+        );
     }
 }
