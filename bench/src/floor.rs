@@ -8,7 +8,10 @@
 //! weight gradient `dy^T x`, and, for every layer but the first, the input gradient `dy W`:
 //! 16 sgemm calls for the separate actor and critic of three layers each. The learner's
 //! samples/s is then set against the floor's (minibatch / floor seconds per step) at the
-//! same minibatch size, as a fraction, in the same run, the two alternating.
+//! same minibatch size, as a fraction, in the same run, the two alternating; the learner on
+//! one update thread (what the floor's one core can be set against), and on two (the
+//! critic's half on a second thread, what `--update-threads auto` runs outside a judgement)
+//! against the same one-core floor.
 //!
 //! The profile rows split one of proxima's gradient steps the same way: the closed-form loss
 //! and gradient alone, clipping and Adam alone, on the same minibatch.
@@ -205,18 +208,25 @@ pub fn run(opts: &FloorOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
         // Alternate floor and learner repeat by repeat, so a slow phase hits both.
         let (mut floor_rates, mut learner_rates, mut fractions) =
             (Vec::new(), Vec::new(), Vec::new());
+        let mut two_thread_fractions = Vec::new();
         for _ in 0..opts.repeats {
+            let learner_on = |threads| -> Result<f64> {
+                Ok(stats::median(&measure_proxima(
+                    mb,
+                    opts.samples.max(mb),
+                    opts.epochs,
+                    1,
+                    opts.seconds,
+                    threads,
+                )?))
+            };
             let floor = mb as f64 / floor_seconds(mb, 1, opts.seconds)[0];
-            let learner = stats::median(&measure_proxima(
-                mb,
-                opts.samples.max(mb),
-                opts.epochs,
-                1,
-                opts.seconds,
-            )?);
+            let learner = learner_on(1)?;
+            let two_threads = learner_on(2)?;
             floor_rates.push(floor);
             learner_rates.push(learner);
             fractions.push(learner / floor);
+            two_thread_fractions.push(two_threads / floor);
         }
         let [loss, optim, fused_loss, fused_optim] = profile_step(mb, opts.repeats, opts.seconds)?;
         let floor_us: Vec<f64> = floor_rates.iter().map(|r| mb as f64 / r * 1e6).collect();
@@ -256,6 +266,15 @@ pub fn run(opts: &FloorOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
             "learner / floor",
             "ratio",
             fractions,
+        ));
+        // The learner's default (--update-threads auto) outside a judgement: two threads,
+        // against one core's floor (so it may pass 1).
+        rows.push(Row::from_samples(
+            SECTION,
+            &case,
+            "learner on 2 update threads / one core's floor",
+            "ratio",
+            two_thread_fractions,
         ));
         rows.push(Row::from_samples(
             SECTION,

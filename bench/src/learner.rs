@@ -159,13 +159,15 @@ pub fn measure(
     Ok(m)
 }
 
-/// Per-repeat samples/s of proxima's update alone, for one minibatch size.
+/// Per-repeat samples/s of proxima's update alone, for one minibatch size, its gradient
+/// steps on `threads` update threads (1 or 2).
 pub fn measure_proxima(
     minibatch: usize,
     samples: usize,
     epochs: u32,
     repeats: usize,
     seconds: f64,
+    threads: usize,
 ) -> Result<Vec<f64>> {
     let cfg = bench_config(minibatch, samples, epochs);
     tch::manual_seed(1);
@@ -179,7 +181,7 @@ pub fn measure_proxima(
         Device::Cpu,
     )?;
     let batch = synthetic_batch(&policy, samples, 2);
-    let mut proxima = PpoUpdater::new(policy, &cfg);
+    let mut proxima = PpoUpdater::new(policy, &cfg).with_update_threads(threads);
     let lr = cfg.learning_rate;
     let per_update = (epochs as usize * samples) as f64;
     proxima.update(&batch, &cfg, lr);
