@@ -229,6 +229,16 @@ pub fn run(opts: &SustainedOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>>
         for seed in 1..=opts.runs {
             for (i, variant) in variants.iter().enumerate() {
                 let m = run_once(opts, env, seed, variant)?;
+                if *variant == Variant::Baseline {
+                    progress(&format!(
+                        "sustained: {env} seed {seed}, {}: {:.0} env steps/s over {:.1} s",
+                        variant.label(),
+                        m.steps_per_s,
+                        m.wall
+                    ));
+                    runs[i].push(m);
+                    continue;
+                }
                 progress(&format!(
                     "sustained: {env} seed {seed}, {}: {:.0} env steps/s over {:.1} s; \
                      learner: update {:.0} %, batches {:.0} %, publishing {:.0} %, rest {:.0} %; \
