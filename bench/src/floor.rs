@@ -209,17 +209,17 @@ pub fn run(opts: &FloorOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
         let (mut floor_rates, mut learner_rates, mut fractions) =
             (Vec::new(), Vec::new(), Vec::new());
         let mut two_thread_fractions = Vec::new();
+        let learner_on = |threads| -> Result<f64> {
+            Ok(stats::median(&measure_proxima(
+                mb,
+                opts.samples.max(mb),
+                opts.epochs,
+                1,
+                opts.seconds,
+                threads,
+            )?))
+        };
         for _ in 0..opts.repeats {
-            let learner_on = |threads| -> Result<f64> {
-                Ok(stats::median(&measure_proxima(
-                    mb,
-                    opts.samples.max(mb),
-                    opts.epochs,
-                    1,
-                    opts.seconds,
-                    threads,
-                )?))
-            };
             let floor = mb as f64 / floor_seconds(mb, 1, opts.seconds)[0];
             let learner = learner_on(1)?;
             let two_threads = learner_on(2)?;

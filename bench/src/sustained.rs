@@ -229,30 +229,26 @@ pub fn run(opts: &SustainedOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>>
         for seed in 1..=opts.runs {
             for (i, variant) in variants.iter().enumerate() {
                 let m = run_once(opts, env, seed, variant)?;
-                if *variant == Variant::Baseline {
-                    progress(&format!(
-                        "sustained: {env} seed {seed}, {}: {:.0} env steps/s over {:.1} s",
-                        variant.label(),
-                        m.steps_per_s,
-                        m.wall
-                    ));
-                    runs[i].push(m);
-                    continue;
-                }
-                progress(&format!(
-                    "sustained: {env} seed {seed}, {}: {:.0} env steps/s over {:.1} s; \
-                     learner: update {:.0} %, batches {:.0} %, publishing {:.0} %, rest {:.0} %; \
-                     actors on a core {:.0} %; policy lag {:.2}",
+                let mut line = format!(
+                    "sustained: {env} seed {seed}, {}: {:.0} env steps/s over {:.1} s",
                     variant.label(),
                     m.steps_per_s,
-                    m.wall,
-                    100.0 * m.update,
-                    100.0 * m.batch,
-                    100.0 * m.publish,
-                    100.0 * m.rest,
-                    100.0 * m.actors_on_cpu,
-                    m.policy_lag
-                ));
+                    m.wall
+                );
+                // A baseline build's summary.json may have no timings to tell of.
+                if *variant != Variant::Baseline {
+                    line += &format!(
+                        "; learner: update {:.0} %, batches {:.0} %, publishing {:.0} %, rest {:.0} %; \
+                         actors on a core {:.0} %; policy lag {:.2}",
+                        100.0 * m.update,
+                        100.0 * m.batch,
+                        100.0 * m.publish,
+                        100.0 * m.rest,
+                        100.0 * m.actors_on_cpu,
+                        m.policy_lag
+                    );
+                }
+                progress(&line);
                 runs[i].push(m);
             }
         }
@@ -298,83 +294,81 @@ pub fn run(opts: &SustainedOptions, progress: &dyn Fn(&str)) -> Result<Vec<Row>>
 /// The rows of one environment's runs of `variant`.
 fn rows_of(opts: &SustainedOptions, env: &str, variant: &Variant, runs: &[Measured]) -> Vec<Row> {
     let mut rows = Vec::new();
-    {
-        let case = format!(
-            "{env}, --actors {}, {} steps, {}",
-            opts.actors,
-            crate::report::fmt_num(opts.max_env_steps as f64),
-            variant.label()
-        );
-        let col = |g: &dyn Fn(&Measured) -> f64| runs.iter().map(g).collect::<Vec<f64>>();
-        let mut add = |metric: &str, unit: &str, v: Vec<f64>| {
-            rows.push(Row::from_samples(SECTION, &case, metric, unit, v));
-        };
+    let case = format!(
+        "{env}, --actors {}, {} steps, {}",
+        opts.actors,
+        crate::report::fmt_num(opts.max_env_steps as f64),
+        variant.label()
+    );
+    let col = |g: &dyn Fn(&Measured) -> f64| runs.iter().map(g).collect::<Vec<f64>>();
+    let mut add = |metric: &str, unit: &str, v: Vec<f64>| {
+        rows.push(Row::from_samples(SECTION, &case, metric, unit, v));
+    };
+    add(
+        "env steps/s (learner clock)",
+        "steps/s",
+        col(&|m| m.steps_per_s),
+    );
+    add(
+        "env steps/s (whole command)",
+        "steps/s",
+        col(&|m| m.command_steps_per_s),
+    );
+    add("learner wall_seconds", "s", col(&|m| m.wall));
+    add("updates", "updates", col(&|m| m.updates));
+    if *variant == Variant::Baseline {
+        // An older build's summary.json may have no timings.
+        return rows;
+    }
+    add("learner: updates", "fraction", col(&|m| m.update));
+    add("learner: building batches", "fraction", col(&|m| m.batch));
+    add(
+        "learner: publishing weights",
+        "fraction",
+        col(&|m| m.publish),
+    );
+    add(
+        "learner: inline evaluation",
+        "fraction",
+        col(&|m| m.inline_eval),
+    );
+    add(
+        "learner: rest (waiting, receiving, logging)",
+        "fraction",
+        col(&|m| m.rest),
+    );
+    add(
+        "learner main thread on a core",
+        "fraction",
+        col(&|m| m.learner_cpu),
+    );
+    add(
+        "learner's other threads (critic's half, evaluator) CPU / wall",
+        "fraction",
+        col(&|m| m.evaluator_cpu),
+    );
+    add(
+        "actors on a core (CPU / actors × wall)",
+        "fraction",
+        col(&|m| m.actors_on_cpu),
+    );
+    add(
+        "policy lag (mean over updates)",
+        "versions",
+        col(&|m| m.policy_lag),
+    );
+    add("stale rollouts dropped", "rollouts", col(&|m| m.stale));
+    if *variant != Variant::Threads("1".into()) {
         add(
-            "env steps/s (learner clock)",
-            "steps/s",
-            col(&|m| m.steps_per_s),
+            "critic halves taken back by the main thread",
+            "steps/update",
+            col(&|m| m.taken_back / m.updates),
         );
         add(
-            "env steps/s (whole command)",
-            "steps/s",
-            col(&|m| m.command_steps_per_s),
+            "steps on the main thread while the evaluator played",
+            "steps/update",
+            col(&|m| m.yielded / m.updates),
         );
-        add("learner wall_seconds", "s", col(&|m| m.wall));
-        add("updates", "updates", col(&|m| m.updates));
-        if *variant == Variant::Baseline {
-            // An older build's summary.json may have no timings.
-            return rows;
-        }
-        add("learner: updates", "fraction", col(&|m| m.update));
-        add("learner: building batches", "fraction", col(&|m| m.batch));
-        add(
-            "learner: publishing weights",
-            "fraction",
-            col(&|m| m.publish),
-        );
-        add(
-            "learner: inline evaluation",
-            "fraction",
-            col(&|m| m.inline_eval),
-        );
-        add(
-            "learner: rest (waiting, receiving, logging)",
-            "fraction",
-            col(&|m| m.rest),
-        );
-        add(
-            "learner main thread on a core",
-            "fraction",
-            col(&|m| m.learner_cpu),
-        );
-        add(
-            "learner's other threads (critic's half, evaluator) CPU / wall",
-            "fraction",
-            col(&|m| m.evaluator_cpu),
-        );
-        add(
-            "actors on a core (CPU / actors × wall)",
-            "fraction",
-            col(&|m| m.actors_on_cpu),
-        );
-        add(
-            "policy lag (mean over updates)",
-            "versions",
-            col(&|m| m.policy_lag),
-        );
-        add("stale rollouts dropped", "rollouts", col(&|m| m.stale));
-        if *variant != Variant::Threads("1".into()) {
-            add(
-                "critic halves taken back by the main thread",
-                "steps/update",
-                col(&|m| m.taken_back / m.updates),
-            );
-            add(
-                "steps on the main thread while the evaluator played",
-                "steps/update",
-                col(&|m| m.yielded / m.updates),
-            );
-        }
     }
     rows
 }

@@ -59,15 +59,16 @@ enum Column {
 
 /// The threads of each gradient step, as `--update-threads` gives them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
 pub enum UpdateThreads {
     /// The calling thread alone.
-    One,
+    One = 0,
     /// The critic's half of each fused step on a thread of its own (the same numbers, bit
     /// for bit).
-    Two,
+    Two = 1,
     /// Two, except while the background evaluator plays (see
     /// [`PpoUpdater::yield_second_core_while`]): the learner's default.
-    Auto,
+    Auto = 2,
 }
 
 impl std::str::FromStr for UpdateThreads {
@@ -82,37 +83,21 @@ impl std::str::FromStr for UpdateThreads {
     }
 }
 
-impl std::fmt::Display for UpdateThreads {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::One => "1",
-            Self::Two => "2",
-            Self::Auto => "auto",
-        })
-    }
-}
-
 /// The threads of a new [`PpoUpdater`]'s gradient steps ([`UpdateThreads::One`] until
 /// [`set_default_update_threads`]): a setting of the process, as libtorch's thread count is.
 static DEFAULT_UPDATE_THREADS: AtomicU8 = AtomicU8::new(0);
 
 /// Sets the threads of every [`PpoUpdater`] made from now on.
 pub fn set_default_update_threads(threads: UpdateThreads) {
-    let code = match threads {
-        UpdateThreads::One => 0,
-        UpdateThreads::Two => 1,
-        UpdateThreads::Auto => 2,
-    };
-    DEFAULT_UPDATE_THREADS.store(code, Ordering::Relaxed);
+    DEFAULT_UPDATE_THREADS.store(threads as u8, Ordering::Relaxed);
 }
 
 /// See [`set_default_update_threads`].
 pub fn default_update_threads() -> UpdateThreads {
-    match DEFAULT_UPDATE_THREADS.load(Ordering::Relaxed) {
-        0 => UpdateThreads::One,
-        1 => UpdateThreads::Two,
-        _ => UpdateThreads::Auto,
-    }
+    // Indexed by the discriminants, the only values ever stored.
+    const BY_CODE: [UpdateThreads; 3] =
+        [UpdateThreads::One, UpdateThreads::Two, UpdateThreads::Auto];
+    BY_CODE[DEFAULT_UPDATE_THREADS.load(Ordering::Relaxed) as usize]
 }
 
 /// The policy, its optimizer and the generator of minibatch order: everything an update changes.
